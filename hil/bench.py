@@ -173,8 +173,6 @@ def run_bench(opts: BenchOptions) -> BenchResult:
             for what, outcome in granted.items():
                 log.info("real-time set-up: %s %s", what, outcome)
                 sink.write_log(0.0, logging.INFO, "hil.rtsetup", f"{what}: {outcome}")
-            if cpu_plan is not None and cpu_plan.pinned:
-                spin_ns = 2_000_000_000  # a CPU of its own: spin to every deadline
         cfg = ExecConfig(
             time_mode=opts.time_mode, time_scale=opts.time_scale, duration_s=sc.duration_s,
             ambient_temp_k=sc.ambient_temp_k, wind_mps=sc.wind_mps,
@@ -189,7 +187,8 @@ def run_bench(opts: BenchOptions) -> BenchResult:
         executive = Executive(
             opts.bus, codec, stepper, initial_row, cfg, sink, gates, progress=opts.progress,
             dut_alive=(lambda: dut.exit_code() is None) if dut is not None else (lambda: True),
-            transport_drops=drop_counter.read if drop_counter is not None else None)
+            transport_drops=drop_counter.read if drop_counter is not None else None,
+            dut_pid=dut.pid if dut is not None else None)
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous_handlers[sig] = signal.signal(sig, _request_stop)
         try:
@@ -211,7 +210,7 @@ def run_bench(opts: BenchOptions) -> BenchResult:
             dut.stop()
         if end is None:
             counters = executive.counters if executive is not None else None
-            end = RunEnd(seq=(executive._seq + 1) if executive is not None else 1,
+            end = RunEnd(seq=(executive.seq + 1) if executive is not None else 1,
                          sim_time_s=0.0, wall_duration_s=0.0,
                          frames_rx=counters.frames_rx if counters else 0,
                          frames_tx=counters.frames_tx if counters else 0,

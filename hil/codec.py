@@ -45,6 +45,7 @@ from hil.e2e import (
     profile2_crc,
 )
 from hil.errors import CodecError, DbcError
+from hil.fastpack import FastMessage, compile_message
 
 log = logging.getLogger(__name__)
 
@@ -115,6 +116,7 @@ class _Spec:
     counter_signal: str
     payload_ranges: tuple[_SignalRange, ...]  # every signal except CRC and counter
     all_ranges: tuple[_SignalRange, ...]
+    fast: FastMessage | None  # compiled packer (hil.fastpack), None: cantools packs it
 
 
 def _sha256(path: Path) -> str:
@@ -195,7 +197,10 @@ def _make_spec(message: DbcMessage, path: Path) -> _Spec:
     return _Spec(message=message, name=message.name, frame_id=message.frame_id,
                  data_id=data_id, cycle_time_ms=cycle_time_ms, crc_signal=crc_signal,
                  counter_signal=counter_signal, payload_ranges=payload_ranges,
-                 all_ranges=all_ranges)
+                 all_ranges=all_ranges, fast=compile_message(
+                     message, counter_signal=counter_signal, crc_signal=crc_signal,
+                     ranges={r.name: (r.minimum - r.tolerance, r.maximum + r.tolerance)
+                             for r in payload_ranges}))
 
 
 class Codec:
@@ -277,6 +282,17 @@ class Codec:
         value outside its DBC range, or a bad counter/CRC override.
         """
         spec = self._spec(name)
+        fast = spec.fast
+        if fast is not None and crc_override is None and counter is None:
+            # the hot path: one loop checks and packs; anything odd falls through to the
+            # checks below, which say what is wrong
+            tx_counter = self._tx_counter[name]
+            packed = fast.pack_checked(signals, tx_counter)
+            if packed is not None:
+                self._tx_counter[name] = (tx_counter + 1) & COUNTER_MASK
+                packed[0] = profile2_crc(packed, spec.data_id)
+                return can.Message(arbitration_id=spec.frame_id, is_extended_id=False, dlc=8,
+                                   data=packed, check=False)
         data: dict[str, float] = {}
         for rng in spec.payload_ranges:
             try:
@@ -306,8 +322,8 @@ class Codec:
             tx_counter = counter
         data[spec.counter_signal] = tx_counter
         data[spec.crc_signal] = 0
-        payload = bytearray(spec.message.encode(data, scaling=True, padding=False,
-                                                strict=False))
+        payload = spec.fast.pack(data) if spec.fast is not None else bytearray(
+            spec.message.encode(data, scaling=True, padding=False, strict=False))
         payload[0] = profile2_crc(payload, spec.data_id) if crc_override is None \
             else crc_override
         return can.Message(arbitration_id=spec.frame_id, is_extended_id=False, dlc=8,
@@ -351,8 +367,9 @@ class Codec:
                 or len(data) != PROTECTED_PAYLOAD_BYTES:
             return Decoded(arbitration_id, name, None, (FrameError.WRONG_DLC,))
         payload = bytes(data)
-        signals: dict[str, float] = spec.message.decode(
-            payload, decode_choices=False, scaling=True)  # type: ignore[assignment]
+        signals: dict[str, float] = spec.fast.unpack(payload) if spec.fast is not None \
+            else spec.message.decode(payload, decode_choices=False,
+                                     scaling=True)  # type: ignore[assignment]
         errors: list[FrameError] = []
         skipped = 0
         if payload[0] != profile2_crc(payload, spec.data_id):

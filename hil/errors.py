@@ -52,3 +52,7 @@ class PlantError(HilError):
 
 class McapError(HilError):
     """An MCAP file could not be read, written or recovered."""
+
+
+class BenchStarvedError(HilError):
+    """The machine gave the controller no CPU for too long: the run cannot go on (a bench fault)."""

@@ -1,18 +1,15 @@
 """Scenario -> plant twin: the parameters, initial state and compiled step the bench runs.
 
 The only module of ``hil`` that imports ``plant`` (and so JAX); the executive
-sees the plant through the two protocols of :mod:`hil.executive` alone
-(``TickStepper`` and ``PeriodStepper``; it refuses the wrong one for a time mode).
+sees the plant through the protocols of :mod:`hil.pacers.base` alone.
 
-Two compiled forms, chosen by time mode (only the one needed is compiled):
-
-- REALTIME and SCALED: :class:`plant.realtime.TickStepper`, one dispatch per
-  1 ms tick, so each tick can start on its own deadline;
-- LOCKSTEP: :class:`plant.realtime.PeriodStepper`, the same step scanned over
-  the ticks of one control period in one dispatch (the controller's command
-  only changes at period boundaries in LOCKSTEP; the per-tick current
-  references, which carry the bench's safe state, are still given tick by
-  tick). Bit for bit the same ticks, with a tenth of the dispatch overhead.
+Every time mode runs :class:`plant.realtime.PeriodStepper`: the plant's step
+looped over up to one control period's ticks in one dispatch, with a current
+reference per tick (which carries the bench's safe state). LOCKSTEP steps a
+whole period per answered clock (``period``); REALTIME and SCALED step just
+the ticks that have become due (``advance``), at each command's arrival and
+at each period's frames. The loop's trip count is an argument, so every span
+runs the same compiled code: bit for bit the ticks of one-tick dispatches.
 
 Compiled programs are kept in a persistent cache (``$HIL_JAX_CACHE``, default
 ``~/.cache/ebike-hil/jax``), so only the first run of a scenario pays for
@@ -25,7 +22,6 @@ import dataclasses
 import logging
 import os
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -62,7 +58,7 @@ def build_stepper(sc: Scenario, time_mode: str = "LOCKSTEP", period_ticks: int =
     """
     _enable_compilation_cache()
     from plant.params import default_params
-    from plant.realtime import PeriodStepper, TickStepper
+    from plant.realtime import PeriodStepper
     from plant.route import Route
     from plant.state import initial_state
 
@@ -78,13 +74,8 @@ def build_stepper(sc: Scenario, time_mode: str = "LOCKSTEP", period_ticks: int =
         winding_temp_k=sc.initial_winding_temp_k, case_temp_k=sc.initial_case_temp_k,
         speed_mps=sc.initial_speed_kmh / 3.6)
     target_mps = sc.rider.target_speed_kmh / 3.6 if sc.rider.enabled else 0.0
-    stepper: Any
-    if time_mode == "LOCKSTEP":
-        stepper = PeriodStepper(params, state0, period_ticks, tick_s=TICK_S, substeps=SUBSTEPS)
-        row0 = np.array(stepper.period(np.zeros(period_ticks), sc.ambient_temp_k, sc.wind_mps,
-                                       target_mps)[0], copy=True)
-    else:
-        stepper = TickStepper(params, state0, tick_s=TICK_S, substeps=SUBSTEPS)
-        row0 = np.array(stepper.tick(0.0, sc.ambient_temp_k, sc.wind_mps, target_mps), copy=True)
+    stepper = PeriodStepper(params, state0, period_ticks, tick_s=TICK_S, substeps=SUBSTEPS)
+    row0 = np.array(stepper.period(np.zeros(period_ticks), sc.ambient_temp_k, sc.wind_mps,
+                                   target_mps)[0], copy=True)
     stepper.reset(state0)
     return stepper, row0

@@ -102,11 +102,17 @@ class PeriodRecord:
     transport_drops: int = 0  # frames the kernel dropped at the bench's sockets (hil.transport)
     peer_drops: int = 0  # ... and at the other sockets of its network namespace
     energy_j: dict[str, float] = field(default_factory=dict)
+    # paced modes (REALTIME, SCALED): how late each frame that opened the period went out (ns)
+    frame_lateness_ns: tuple[int, ...] = ()
+    commands_late: int = 0  # commands read only after the plant had stepped past their tick
+    drift_ns: int = 0  # wall clock minus plant time when the period was closed
+    controller_wait_ns: int = 0  # time the controller process waited for a CPU meanwhile
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["suppressed"] = list(self.suppressed)
         d["tick_lateness_ns"] = list(self.tick_lateness_ns)
+        d["frame_lateness_ns"] = list(self.frame_lateness_ns)
         for k in ("cross_up_time_s", "cross_up_speed_kmh", "cross_down_time_s",
                   "cross_down_speed_kmh"):
             if math.isnan(d[k]):
@@ -122,6 +128,7 @@ class PeriodRecord:
                 d[k] = math.nan
         d["suppressed"] = tuple(d["suppressed"])
         d["tick_lateness_ns"] = tuple(d["tick_lateness_ns"])
+        d["frame_lateness_ns"] = tuple(d.get("frame_lateness_ns", ()))
         names = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in names})
 

@@ -188,6 +188,7 @@ class PeriodStepper:
         self._x = jax.device_put(to_vector(state0))
         self._u = np.zeros((ticks, 4))
         self._u[:, 1] = 298.15
+        self._pending: Any = None
         self.index: dict[str, int] = {name: i for i, name in enumerate(OUTPUT_FIELDS)}
         self._error_col = self.index["error"]
         jax.block_until_ready(self._fn(self._x, self._u, self._n))
@@ -199,31 +200,58 @@ class PeriodStepper:
         Raises :class:`hil.errors.PlantError` if any tick reports an error value; the
         state is then left as it was before the call.
         """
+        return self.advance(iq_request_a, self.ticks, ambient_temp_k, wind_mps,
+                            target_speed_mps)
+
+    def advance(self, iq_request_a: np.ndarray, n: int, ambient_temp_k: float, wind_mps: float,
+                target_speed_mps: float, *, commit: bool = True) -> np.ndarray:
+        """Advance ``n`` (1..``ticks``) ticks in one dispatch; rows ``0..n-1`` are theirs.
+
+        The same compiled loop for any ``n`` (its trip count is an argument), so a
+        paced bench can step just the ticks that have become due. With ``commit``
+        False the new state is kept aside: :meth:`commit` adopts it, any other call
+        forgets it (a paced bench computes the last tick before a frame ahead of
+        time and keeps it only if no command arrived meanwhile). Errors as
+        :meth:`period`.
+        """
+        self._pending = None
+        if not 1 <= n <= self.ticks:
+            raise ConfigError(f"PeriodStepper.advance: n = {n} is not in 1..{self.ticks}")
         u = self._u
-        u[:, 0] = iq_request_a
+        u[:n, 0] = iq_request_a[:n]
         u[:, 1] = ambient_temp_k
         u[:, 2] = wind_mps
         u[:, 3] = target_speed_mps
-        x, out = self._fn(self._x, u, self._n)
-        rows = np.asarray(out)
+        x, out = self._fn(self._x, u, self._n if n == self.ticks else np.int32(n))
+        rows = np.asarray(out)[:n]
         bad = np.flatnonzero(rows[:, self._error_col])
         if len(bad):
             err = rows[bad[0], self._error_col]
             names = ", ".join(describe_error(err)) or f"error {err}"
             exc = PlantError(
-                f"plant step failed in tick {bad[0]} of a period starting at "
+                f"plant step failed in tick {bad[0]} of a span starting at "
                 f"t = {float(from_vector(self._x)[2].time_s):.6f} s: {names}; "
-                f"iq_request_a={[float(v) for v in iq_request_a]!r}, "
+                f"iq_request_a={[float(v) for v in iq_request_a[:n]]!r}, "
                 f"ambient_temp_k={ambient_temp_k!r}, wind_mps={wind_mps!r}, "
                 f"target_speed_mps={target_speed_mps!r}; state kept")
             exc.outputs = rows[bad[0]]  # type: ignore[attr-defined]
             exc.error_bits = int(err)  # type: ignore[attr-defined]
             raise exc
-        self._x = x
+        if commit:
+            self._x = x
+        else:
+            self._pending = x
         return rows
+
+    def commit(self) -> None:
+        """Adopt the state of the last ``advance(..., commit=False)``."""
+        if self._pending is None:
+            raise ConfigError("PeriodStepper.commit: no uncommitted advance to adopt")
+        self._x, self._pending = self._pending, None
 
     def reset(self, state: PlantState) -> None:
         """Replace the current state; no recompilation."""
+        self._pending = None
         x = to_vector(state)
         if x.shape != self._x.shape:
             raise ConfigError(

@@ -1,13 +1,13 @@
 """Record streams for the gate tests: a LOCKSTEP run with the real reference controller logic.
 
-``simulate`` produces exactly the records the executive emits for a LOCKSTEP
-run (``hil.executive``): before the run a few IDLE-phase frames with negative
-sim times; then per 10 ms control period, at its start time ``t``, the bench's
-sensor frames and ``BENCH_Clock`` (encoded by the real :class:`hil.codec.Codec`,
-E2E counters and CRCs included), the controller's ``MCU_Command`` (and every
-10th period its ``MCU_Status``) received at sim time ``t`` and decoded by the
-bench's codec (so bad CRCs and counter errors are the codec's own verdicts),
-then the :class:`~hil.records.PeriodRecord` stamped ``t + 10 ms``.
+``simulate`` produces the records of a LOCKSTEP run, built by the bench's own recorder
+(:mod:`hil.recorder`, the functions the executive builds them with): before the run a
+few IDLE-phase frames with negative sim times; then per 10 ms control period, at its
+start time ``t``, the bench's sensor frames and ``BENCH_Clock`` (encoded by the real
+:class:`hil.codec.Codec`, E2E counters and CRCs included), the controller's
+``MCU_Command`` (and every 10th period its ``MCU_Status``) received at sim time ``t``
+and decoded by the bench's codec (so bad CRCs and counter errors are the codec's own
+verdicts), then the :class:`~hil.records.PeriodRecord` stamped ``t + 10 ms``.
 
 The controller is the reference controller's own logic
 (:class:`hil.controller.core.ControllerCore` with the options of its fault
@@ -31,20 +31,20 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-import can
+import numpy as np
 
 from hil.codec import Codec
 from hil.controller.core import RUN_IDLE, RUN_RUNNING, ControllerCore
 from hil.controller.faults import ControllerOptions
-from hil.records import (
-    DIRECTION_RX,
-    DIRECTION_TX,
-    FrameRecord,
-    Injection,
-    PeriodRecord,
-    RunEnd,
-    RunInfo,
+from hil.dropouts import DropoutPlan
+from hil.recorder import (
+    PERIOD_COLUMNS,
+    PeriodColumns,
+    period_record,
+    rx_frame_record,
+    tx_frame_record,
 )
+from hil.records import FrameRecord, Injection, PeriodRecord, RunEnd, RunInfo
 
 KT_NM_PER_A = 0.42
 TAU_S = 0.005
@@ -111,6 +111,7 @@ def simulate(
     transport_drops_at_s: tuple[float, ...] = (),
     peer_drops_at_s: tuple[float, ...] = (),
     lateness_ns: Callable[[float, int], int] | None = None,
+    frame_lateness_ns: Callable[[float, int], int] | None = None,
     energy_j: Callable[[float], dict[str, float]] | None = None,
     time_mode: str = "LOCKSTEP",
     required: tuple[str, ...] = ALL_GATES,
@@ -133,6 +134,11 @@ def simulate(
     seq = [0]
     counts = {"rx": 0, "tx": 0}
     sent = [0]
+    clock_counter = [0]
+    energy_names = tuple(energy_j(0.0)) if energy_j else ()
+    COL = {name: i for i, name in enumerate(PERIOD_COLUMNS + energy_names)}
+    cols = PeriodColumns(COL)
+    dropouts = DropoutPlan(injections)
     overrun_periods = {round(t / PERIOD_S) for t in overrun_at_s}
     dropped_commands = {round(t / PERIOD_S) for t in drop_command_at_s}
     transport_drop_periods = {round(t / PERIOD_S) for t in transport_drops_at_s}
@@ -142,30 +148,17 @@ def simulate(
         seq[0] += 1
         return seq[0]
 
-    def frame(direction: str, msg: can.Message, t: float, wall_ns: int, *,
-              signals: dict[str, float] | None = None, decoded: Any = None) -> FrameRecord:
-        counts[direction] += 1
-        rec = FrameRecord(
-            seq=nxt(), sim_time_s=t, wall_time_ns=wall_ns, direction=direction,
-            arbitration_id=msg.arbitration_id, is_extended_id=False, is_error_frame=False,
-            is_remote_frame=False, dlc=msg.dlc, data=bytes(msg.data),
-            message=decoded.message if decoded is not None else bench.db.get_message_by_frame_id(
-                msg.arbitration_id).name,
-            signals=decoded.signals if decoded is not None else signals,
-            errors=tuple(e.name for e in decoded.errors) if decoded is not None else (),
-            counter_skipped=decoded.counter_skipped if decoded is not None else 0)
-        records.append(rec)
-        return rec
-
     def tx(name: str, signals: dict[str, float], t: float, wall_ns: int) -> None:
         msg = bench.encode(name, signals)
-        sig = dict(signals)
-        sig[f"{name}_CRC"] = float(msg.data[0])
-        sig[f"{name}_Counter"] = float(msg.data[1] & 0x0F)
-        frame(DIRECTION_TX, msg, t, wall_ns, signals=sig)
+        rec = tx_frame_record(name, signals, msg, t, wall_ns)
+        rec.seq = nxt()
+        counts["tx"] += 1
+        records.append(rec)
         if name in ("BENCH_Wheel", "BENCH_Pedal", "BENCH_Motor"):
             decoded = dut.decode(msg)
             core.on_sensor(name, decoded.signals, tuple(e.name for e in decoded.errors))
+        if name == "BENCH_Clock":
+            clock_counter[0] = msg.data[1] & 0x0F
 
     dut_counter = {"MCU_Command": 0, "MCU_Status": 0}
 
@@ -179,7 +172,11 @@ def simulate(
             msg = dut.encode(name, signals, counter=counter, crc_override=msg.data[0] ^ 0x5A)
         if lost:
             return None
-        return frame(DIRECTION_RX, msg, t, wall_ns, decoded=bench.decode(msg))
+        rec = rx_frame_record(msg, bench.decode(msg), t, wall_ns)
+        rec.seq = nxt()
+        counts["rx"] += 1
+        records.append(rec)
+        return rec
 
     iq = 0.0
     iq_cmd = 0.0
@@ -202,14 +199,10 @@ def simulate(
         if k % 10 == 0:
             tx("BENCH_Battery", {"PackVoltage": 48.0, "PackCurrent": 1.0, "SOC": 90.0,
                                  "PackTemp": 25.0}, t, wall)
-        clock = bench.encode("BENCH_Clock", {"RunState": RUN_RUNNING if running else RUN_IDLE,
-                                             "SimTime": max(0, round(t * 1000)),
-                                             "TimeMode": 2, "TimeScale": 1})
-        counter = clock.data[1] & 0x0F
-        frame(DIRECTION_TX, clock, t, wall, signals={
-            "BENCH_Clock_CRC": float(clock.data[0]), "BENCH_Clock_Counter": float(counter),
-            "RunState": float(RUN_RUNNING if running else RUN_IDLE),
-            "SimTime": float(max(0, round(t * 1000))), "TimeMode": 2.0, "TimeScale": 1.0})
+        tx("BENCH_Clock", {"RunState": float(RUN_RUNNING if running else RUN_IDLE),
+                           "SimTime": float(max(0, round(t * 1000))), "TimeMode": 2.0,
+                           "TimeScale": 1.0}, t, wall)
+        counter = clock_counter[0]
         if silent_from_s is not None and running and t >= silent_from_s:
             return
         cmd = core.step(t * 1000.0, RUN_RUNNING if running else RUN_IDLE, counter)
@@ -232,7 +225,7 @@ def simulate(
     for k in range(n):
         t = round(k * PERIOD_S, 9)  # the executive's sim time: whole milliseconds / 1000
         sensors(t, True, k)
-        peak_iq = peak_tq = 0.0
+        rows = np.zeros((10, len(COL)))
         lat: list[int] = []
         safe = False
         for j in range(10):
@@ -240,29 +233,43 @@ def simulate(
             safe = tt - last_cmd_t > 0.050
             ref = 0.0 if safe else iq_cmd
             iq += (ref - iq) * (1.0 - math.exp(-TICK_S / TAU_S))
-            peak_iq = max(peak_iq, abs(iq))
-            peak_tq = max(peak_tq, abs(KT_NM_PER_A * iq))
+            row = rows[j]
+            row[COL["iq_a"]] = iq
+            row[COL["iq_peak_abs_a"]] = abs(iq)
+            row[COL["motor_torque_nm"]] = KT_NM_PER_A * iq
+            row[COL["motor_torque_peak_abs_nm"]] = abs(KT_NM_PER_A * iq)
+            row[COL["iq_ref_a"]] = ref
             lat.append(lateness_ns(tt, j) if lateness_ns else 0)
         t1 = t + PERIOD_S
         s0, s1 = speed_kmh(t), speed_kmh(t1)
-        up = _crossing(speed_kmh, t, t1) if s0 < CUT_KMH <= s1 else math.nan
-        down = _crossing(speed_kmh, t, t1) if s0 >= CUT_KMH > s1 else math.nan
-        records.append(PeriodRecord(
-            seq=nxt(), sim_time_s=round(t1, 9), speed_kmh=s1, position_m=0.0, grade=0.0,
-            motor_torque_nm=KT_NM_PER_A * iq, motor_torque_peak_abs_nm=peak_tq, iq_a=iq,
-            iq_peak_abs_a=peak_iq, iq_ref_a=0.0 if safe else iq_cmd, motor_speed_rpm=0.0,
-            pedal_torque_nm=pedal_torque_nm, cadence_rpm=60.0, case_temp_k=case_temp_k(t1),
-            winding_temp_k=winding(t1), pack_temp_k=298.15, ambient_temp_k=298.15,
-            soc_pct=90.0, pack_voltage_v=48.0, pack_current_a=1.0, safe_state=safe,
-            cross_up_time_s=up, cross_up_speed_kmh=CUT_KMH if not math.isnan(up) else math.nan,
-            cross_down_time_s=down,
-            cross_down_speed_kmh=CUT_KMH if not math.isnan(down) else math.nan,
-            # as the executive does: the drop-outs active at the period's end time
-            suppressed=tuple(sorted(i.message for i in injections if i.from_s <= t1 < i.to_s)),
+        last = rows[-1]
+        for name, value in (("speed_kmh", s1), ("pedal_torque_nm", pedal_torque_nm),
+                            ("cadence_rpm", 60.0), ("case_temp_k", case_temp_k(t1)),
+                            ("winding_temp_k", winding(t1)), ("pack_temp_k", 298.15),
+                            ("ambient_temp_k", 298.15), ("soc_pct", 90.0),
+                            ("pack_voltage_v", 48.0), ("pack_current_a", 1.0)):
+            last[COL[name]] = value
+        if s0 < CUT_KMH <= s1:
+            last[COL["cross_up"]] = 1.0
+            last[COL["cross_up_time_s"]] = _crossing(speed_kmh, t, t1)
+            last[COL["cross_up_speed_kmh"]] = CUT_KMH
+        if s0 >= CUT_KMH > s1:
+            last[COL["cross_down"]] = 1.0
+            last[COL["cross_down_time_s"]] = _crossing(speed_kmh, t, t1)
+            last[COL["cross_down_speed_kmh"]] = CUT_KMH
+        if energy_j:
+            for name, value in energy_j(t1).items():
+                last[COL[name]] = value
+        records.append(period_record(
+            cols, rows, seq=nxt(), sim_time_s=round(t1, 9), safe_state=safe,
+            # as the executive does: the drop-outs active when it transmits (period start)
+            suppressed=dropouts.active(t) if bench_honours_injections else (),
             tick_lateness_ns=tuple(lat), tick_overruns=1 if k in overrun_periods else 0,
+            # paced runs: the frames that opened the period (4, the battery's every 10th)
+            frame_lateness_ns=tuple(frame_lateness_ns(t, i) for i in range(
+                5 if k % 10 == 0 else 4)) if frame_lateness_ns else (),
             transport_drops=1 if k in transport_drop_periods else 0,
-            peer_drops=1 if k in peer_drop_periods else 0,
-            energy_j=energy_j(t1) if energy_j else {}))
+            peer_drops=1 if k in peer_drop_periods else 0))
     end = RunEnd(seq=nxt(), sim_time_s=round(n * PERIOD_S, 9), wall_duration_s=n * PERIOD_S / 3,
                  frames_rx=counts["rx"], frames_tx=counts["tx"], frames_dropped=frames_dropped,
                  overruns=len(overrun_periods), stop_reason=stop_reason)

@@ -1,8 +1,9 @@
 """The executive takes the plant stepper its time mode needs, and names the mismatch otherwise.
 
-LOCKSTEP steps the plant a control period per dispatch (``plant.realtime.PeriodStepper``);
-REALTIME and SCALED one tick per dispatch (``plant.realtime.TickStepper``). Handing the
-executive the other kind is a configuration error raised before any frame is sent.
+LOCKSTEP steps the plant a control period per dispatch (``period``); REALTIME and SCALED
+just the ticks that have become due (``advance``); ``plant.realtime.PeriodStepper`` does
+both, ``plant.realtime.TickStepper`` neither. Handing the executive a stepper without what
+its mode needs is a configuration error raised before any frame is sent.
 """
 
 from __future__ import annotations
@@ -41,10 +42,11 @@ def _executive(bus: can.BusABC, stepper: object, time_mode: str) -> Executive:
 
 
 @pytest.mark.parametrize("time_mode", ["REALTIME", "SCALED"])
-def test_paced_modes_refuse_a_period_stepper(bus: can.BusABC, time_mode: str) -> None:
+def test_paced_modes_refuse_a_tick_stepper(bus: can.BusABC, time_mode: str) -> None:
     params = default_params()
-    stepper = PeriodStepper(params, initial_state(params), 10)
-    with pytest.raises(ConfigError, match=rf"{time_mode} needs a plant stepper with a tick\(\)"):
+    stepper = TickStepper(params, initial_state(params))
+    with pytest.raises(ConfigError,
+                       match=rf"{time_mode} needs a plant stepper with an advance\(\)"):
         _executive(bus, stepper, time_mode)
 
 
@@ -55,11 +57,8 @@ def test_lockstep_refuses_a_tick_stepper(bus: can.BusABC) -> None:
         _executive(bus, stepper, "LOCKSTEP")
 
 
-@pytest.mark.parametrize(("time_mode", "kind"), [("LOCKSTEP", PeriodStepper),
-                                                 ("REALTIME", TickStepper)])
-def test_the_matching_stepper_is_taken(bus: can.BusABC, time_mode: str, kind: type) -> None:
+@pytest.mark.parametrize("time_mode", ["LOCKSTEP", "REALTIME", "SCALED"])
+def test_the_period_stepper_serves_every_mode(bus: can.BusABC, time_mode: str) -> None:
     params = default_params()
-    args = (params, initial_state(params), 10) if kind is PeriodStepper else (
-        params, initial_state(params))
-    ex = _executive(bus, kind(*args), time_mode)
+    ex = _executive(bus, PeriodStepper(params, initial_state(params), 10), time_mode)
     assert ex.counters.frames_tx == 0 and ex.stop_reason == "completed"

@@ -17,6 +17,12 @@ def lateness(t: float, j: int) -> int:
     return 350_000 if k % 100 in (17, 71) else 50_000 + (k % 7) * 1_000
 
 
+def frame_lateness(t: float, i: int) -> int:
+    """The same pattern over frames: frame ``i`` of the period that starts at ``t``."""
+    n = round(t * 100.0) * 5 + i
+    return 350_000 if n % 100 in (17, 71) else 50_000 + (n % 7) * 1_000
+
+
 def test_bench_health_pass_in_lockstep():
     run = simulate(duration_s=1.0)
     result, _, _ = run_gates(run)
@@ -30,30 +36,36 @@ def test_bench_health_pass_in_lockstep():
     assert f["stop_reason"] == "completed"
 
 
-def test_realtime_lateness_p99_is_judged_with_exact_percentiles():
-    run = simulate(duration_s=2.0, lateness_ns=lateness, time_mode="REALTIME")
+@pytest.mark.parametrize("time_mode", ["REALTIME", "SCALED"])
+def test_paced_frame_lateness_p99_is_judged_with_exact_percentiles(time_mode: str):
+    run = simulate(duration_s=2.0, frame_lateness_ns=frame_lateness, time_mode=time_mode)
     result, _, live = run_gates(run)
     g = result.gates["bench_health"]
-    ticks = [x for r in run.periods() for x in r.tick_lateness_ns]
-    want = np.percentile(np.asarray(ticks, dtype=float) / 1e3, [50, 99, 100])
+    frames = [x for r in run.periods() for x in r.frame_lateness_ns]
+    want = np.percentile(np.asarray(frames, dtype=float) / 1e3, [50, 99, 100])
+    assert g.figures["frames_paced"] == len(frames) == 820
     assert g.figures["lateness_us"]["p50"] == pytest.approx(want[0], abs=1e-9)
     assert g.figures["lateness_us"]["p99"] == pytest.approx(want[1], abs=1e-9)
     assert g.figures["lateness_us"]["max"] == pytest.approx(350.0, abs=1e-9)
     assert g.figures["lateness_us"]["p99"] > 200.0
-    assert g.verdict is Verdict.FAIL and g.failure["problem"].startswith("tick lateness p99")
+    assert g.verdict is Verdict.FAIL and g.failure["problem"].startswith("frame lateness p99")
     assert live["bench_health"] is Verdict.PASS  # p99 is a whole-run figure: decided at the end
     assert result.verdict is Verdict.INCONCLUSIVE  # a bench fault alone: no controller FAIL
 
 
-def test_lateness_is_reported_but_not_judged_outside_realtime():
-    run = simulate(duration_s=1.0, lateness_ns=lateness, time_mode="SCALED")
+def test_tick_lateness_is_reported_but_not_judged():
+    """Paced runs step ticks in batches: when a tick was computed is a figure, not a verdict."""
+    run = simulate(duration_s=1.0, lateness_ns=lateness, frame_lateness_ns=lambda t, i: 20_000,
+                   time_mode="REALTIME")
     result, _, _ = run_gates(run)
     g = result.gates["bench_health"]
-    assert g.verdict is Verdict.PASS and g.figures["lateness_us"]["p99"] > 200.0
+    assert g.verdict is Verdict.PASS
+    assert g.figures["tick_lateness_us"]["max"] == pytest.approx(350.0, abs=1e-9)
+    assert g.figures["lateness_us"]["max"] == pytest.approx(20.0, abs=1e-9)
 
 
 def test_lateness_threshold_override():
-    run = simulate(duration_s=1.0, lateness_ns=lateness, time_mode="REALTIME",
+    run = simulate(duration_s=1.0, frame_lateness_ns=frame_lateness, time_mode="REALTIME",
                    thresholds={"bench_health": {"lateness_p99_max_us": 400.0}})
     result, _, _ = run_gates(run)
     assert result.gates["bench_health"].verdict is Verdict.PASS

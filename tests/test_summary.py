@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 from gate_streams import evaluate as run_gates
 from gate_streams import ramp, simulate
@@ -16,7 +17,7 @@ from hil.summary import SUMMARY_KEYS, build_summary, compare_summaries, write_su
 @pytest.fixture(scope="module")
 def run_and_summary():
     run = simulate(duration_s=4.0, speed_kmh=ramp([(0.0, 20.0), (4.0088, 28.0)]),
-                   faults=("late-cutoff",), lateness_ns=lambda t, j: 1000 * j,
+                   faults=("late-cutoff",), frame_lateness_ns=lambda t, i: 2000 * i,
                    time_mode="REALTIME")
     result, _, _ = run_gates(run)
     summary = build_summary(run.info, run.end, result, dut_command="hil-controller --fault "
@@ -60,9 +61,11 @@ def test_bench_and_energy_sections(run_and_summary):
                       "frames_invalid_by_error"}
     assert b["tick_hz"] == 1000.0
     assert b["transport_drops"] == 0 and b["peer_drops"] == 0
-    # lateness 0, 1, ..., 9 us on the ten ticks of every period
-    assert b["lateness_us"] == {"p50": pytest.approx(4.5), "p99": pytest.approx(9.0),
-                                "max": pytest.approx(9.0)}
+    # the frames that open each period 0, 2, 4, 6 us late (and 8 us the battery's, 1 in 10)
+    lat = np.array([2.0 * i for k in range(400) for i in range(5 if k % 10 == 0 else 4)])
+    assert b["lateness_us"] == {"p50": pytest.approx(np.percentile(lat, 50)),
+                                "p99": pytest.approx(np.percentile(lat, 99)),
+                                "max": pytest.approx(8.0)}
     assert b["overruns"] == 0
     assert b["frames_rx"] == run.end.frames_rx and b["frames_tx"] == run.end.frames_tx
     # no energy accumulators in this stream: the audit is empty but its key is there

@@ -8,7 +8,13 @@ times.
 Bench faults (what makes a controller gate INCONCLUSIVE rather than FAIL):
 a 10 ms period is marked faulty when
 
-- one of its ticks overran (``PeriodRecord.tick_overruns > 0``);
+- it overran (``PeriodRecord.tick_overruns > 0``: in the paced modes a frame
+  that opened it went out more than a tick late);
+- the bench applied a command a tick after the one it arrived in
+  (``commands_late``: it read the command late);
+- the controller process the bench started waited more than 1 ms for a CPU
+  during it (``controller_wait_ns``, from its ``schedstat``: the machine held
+  it up, see :mod:`hil.dutwatch`);
 - the kernel dropped frames at the bench's own sockets during it
   (``PeriodRecord.transport_drops > 0``, see :mod:`hil.transport`): a command
   or an echo the bench never read (drops at the controller's sockets,
@@ -48,6 +54,9 @@ from hil.gates.base import (
 from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunInfo
 
 SAFE_STATE_TIMEOUT_S = 0.050  # gates.md: safe state after 50 ms without MCU_Command
+# a controller the bench started that waited longer than this for a CPU within one period
+# was held up by the machine, not by itself
+CONTROLLER_WAIT_LIMIT_NS = 1_000_000
 PERIODIC_TX = {BENCH_WHEEL_ID: "BENCH_Wheel", BENCH_PEDAL_ID: "BENCH_Pedal",
                BENCH_MOTOR_ID: "BENCH_Motor", BENCH_CLOCK_ID: "BENCH_Clock"}
 
@@ -91,7 +100,14 @@ class RunContext:
                    else rec.sim_time_s - CONTROL_PERIOD_S)
         reasons: list[str] = []
         if rec.tick_overruns > 0:
-            reasons.append(f"{rec.tick_overruns} tick overrun(s)")
+            what = "frame" if rec.frame_lateness_ns else "tick"
+            reasons.append(f"{rec.tick_overruns} {what} overrun(s)")
+        if rec.commands_late > 0:
+            reasons.append(f"{rec.commands_late} command(s) applied a tick after they arrived "
+                           "(the bench read them late)")
+        if rec.controller_wait_ns > CONTROLLER_WAIT_LIMIT_NS:
+            reasons.append(f"the controller waited {rec.controller_wait_ns / 1e6:.1f} ms for a "
+                           "CPU of the bench's machine")
         if rec.transport_drops > 0:
             reasons.append(f"{rec.transport_drops} frame(s) dropped by the kernel at the "
                            "bench's socket (UDP receive buffer full)")

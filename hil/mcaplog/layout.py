@@ -10,7 +10,8 @@ recovery tool agree (``docs/mcap.md`` describes the same layout for humans):
   (JSON); frames of IDs not in the DBC on ``/frames/<dir>/unknown``.
 - ``/plant/state``: ``PeriodRecord`` without its timing fields (100 Hz).
 - ``/bench/timing``: the period's ``tick_lateness_ns``, ``tick_overruns``,
-  ``transport_drops`` and ``peer_drops`` (plus ``tick_lateness_max_us`` for
+  ``transport_drops``, ``peer_drops``, ``frame_lateness_ns``, ``commands_late``,
+  ``drift_ns`` and ``controller_wait_ns`` (plus ``tick_lateness_max_us`` for
   plotting); the reader merges it back.
 - ``/gates/status``, ``/gates/events``, ``/log`` (``foxglove.Log``),
   ``/bench/run_info``, ``/bench/run_end``, ``/bench/summary``.
@@ -53,7 +54,8 @@ TOPIC_RUN_INFO: Final = "/bench/run_info"
 TOPIC_RUN_END: Final = "/bench/run_end"
 TOPIC_SUMMARY: Final = "/bench/summary"
 
-TIMING_FIELDS: Final = ("tick_lateness_ns", "tick_overruns", "transport_drops", "peer_drops")
+TIMING_FIELDS: Final = ("tick_lateness_ns", "tick_overruns", "transport_drops", "peer_drops",
+                        "frame_lateness_ns", "commands_late", "drift_ns", "controller_wait_ns")
 
 # ROS 2 concatenated message definition of can_msgs/msg/Frame (ros2/ros_canopen, rolling),
 # with its dependencies in the format `ros2 bag record` stores in MCAP schemas.
@@ -117,7 +119,7 @@ JSON_SCHEMAS: Final[dict[str, dict[str, Any]]] = {
     },
     "hil.TickTiming": {
         "title": "hil.TickTiming",
-        "description": "Tick lateness of the ticks of one control period.",
+        "description": "Bench timing of one control period: ticks, frames, commands, drops.",
         "type": "object",
         "properties": {
             "seq": {"type": "integer"},
@@ -126,6 +128,10 @@ JSON_SCHEMAS: Final[dict[str, dict[str, Any]]] = {
             "tick_overruns": {"type": "integer"},
             "transport_drops": {"type": "integer"},
             "peer_drops": {"type": "integer"},
+            "frame_lateness_ns": {"type": "array", "items": {"type": "integer"}},
+            "commands_late": {"type": "integer"},
+            "drift_ns": {"type": "integer"},
+            "controller_wait_ns": {"type": "integer"},
             "tick_lateness_max_us": {"type": ["number", "null"]},
         },
     },
@@ -300,7 +306,7 @@ def frame_json(rec: FrameRecord) -> dict[str, Any]:
 _PERIOD_FIELDS: Final = tuple(PeriodRecord.__dataclass_fields__)
 _CROSS_FIELDS: Final = frozenset({"cross_up_time_s", "cross_up_speed_kmh", "cross_down_time_s",
                                   "cross_down_speed_kmh"})
-_PERIOD_SEQUENCES: Final = frozenset({"suppressed", "tick_lateness_ns"})
+_PERIOD_SEQUENCES: Final = frozenset({"suppressed", "tick_lateness_ns", "frame_lateness_ns"})
 
 
 def period_json(rec: PeriodRecord) -> dict[str, Any]:

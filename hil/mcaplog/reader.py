@@ -193,11 +193,10 @@ class _Collector:
                 missing += 1
                 state = {**state, "tick_lateness_ns": [], "tick_overruns": 0}
             else:
-                # the drop counts are absent from files written before they were counted
+                # fields absent from files written before they were measured keep defaults
                 state = {**state, "tick_lateness_ns": timing["tick_lateness_ns"],
                          "tick_overruns": timing["tick_overruns"],
-                         "transport_drops": timing.get("transport_drops", 0),
-                         "peer_drops": timing.get("peer_drops", 0)}
+                         **{k: timing[k] for k in layout.TIMING_FIELDS[2:] if k in timing}}
             out.append(PeriodRecord.from_json(state))
         if missing:
             log.warning("%s: %d plant-state records without their /bench/timing record",

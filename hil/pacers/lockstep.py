@@ -1,0 +1,185 @@
+"""LOCKSTEP: per period, send, wait for the echoing command, then step all its ticks at once.
+
+After sending a period's clock frame the pacer waits for the ``MCU_Command``
+echoing that clock's counter, then runs the period's ticks in one plant
+dispatch. The machine's load must not decide a verdict, so how long the
+controller takes in wall time never does:
+
+- with a controller process to watch (:class:`hil.dutwatch.ControllerWatch`:
+  one the bench started), the pacer waits as long as the controller is busy
+  (a thread runnable: it has the frame and has not finished, or it is starved
+  of CPU) and, on ``udp_multicast``, as long as the clock frame has not been
+  delivered (the bench has not yet seen its own loop-back copy). Once the
+  controller has been idle for ``idle_samples`` consecutive looks (one every
+  ``slice_s``) without answering, the clock was *skipped*: the period runs
+  without a new command, and the gates judge that in sim time (the safe state
+  after 50 ms, ``command_timing``). A controller that burns ``cpu_limit_s``
+  of its own CPU time without answering has had its chance too. After a
+  skip, the next clock is looked at sooner (``degraded_slice_s``), so a
+  silent controller costs a few milliseconds of wall time per period.
+  Only a controller that stays runnable without getting ``cpu_limit_s`` of
+  CPU for ``stall_limit_s`` of wall time ends the run, as a bench fault
+  (``bench_starved``: the machine cannot run the test, an INCONCLUSIVE run).
+- without one (``--controller external``: a hardware ECU), the bench cannot
+  see inside: a missing answer is waited for ``timeout_s`` (wall), then only
+  ``degraded_wait_s`` per period until answers come back.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from hil.dutwatch import CLOCK_TICKS_PER_S, ControllerWatch
+from hil.errors import BenchStarvedError, PlantError
+from hil.pacers.base import PeriodStepper, PlantInputs, RunLoop
+
+log = logging.getLogger(__name__)
+
+SLICE_S = 0.010  # how often a waiting pacer looks at the controller
+DEGRADED_SLICE_S = 0.002  # ... right after a skipped clock
+IDLE_SAMPLES = 3  # consecutive idle looks that make a clock skipped
+CPU_LIMIT_S = 2.0  # controller CPU time without an answer that makes a clock skipped
+STALL_LIMIT_S = 600.0  # wall time a runnable controller may go without CPU before the run ends
+
+
+class LockstepPacer:
+    """Runs ``n_periods`` LOCKSTEP periods (see the module docstring)."""
+
+    def __init__(self, loop: RunLoop, stepper: PeriodStepper, inputs: PlantInputs, *,
+                 period_ticks: int, tick_ms: float, timeout_s: float, degraded_wait_s: float,
+                 watch: ControllerWatch | None = None,
+                 clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
+        self.loop, self.stepper, self.inputs = loop, stepper, inputs
+        self.period_ticks, self.tick_ms = period_ticks, tick_ms
+        self.timeout_s, self.degraded_wait_s = timeout_s, degraded_wait_s
+        self.watch = watch
+        self.clock_ns = clock_ns
+        self.timeouts = 0  # clocks that went unanswered (skipped, or timed out without a watch)
+        self.waits_beyond_slice = 0  # answers that took longer than one look
+        self.stop_reason: str | None = None
+        self._recently_answered = True
+        self._why = ""
+
+    def run(self, n_periods: int, t0_ns: int = 0) -> None:
+        """Run ``n_periods`` periods (``t0_ns``, sim time 0 on the wall clock, is unused)."""
+        loop, ticks, tick_ms = self.loop, self.period_ticks, self.tick_ms
+        iq = np.zeros(ticks)
+        inputs = self.inputs
+        for _ in range(n_periods):
+            if loop.stop_requested:
+                break
+            loop.transmit_period("RUNNING")
+            try:
+                self._await_echo()
+            except BenchStarvedError as exc:
+                log.error("%s", exc)
+                loop.warn(str(exc))
+                self.stop_reason = "bench_starved"
+                return
+            start_ms = loop.sim_ms
+            safe = False
+            for j in range(ticks):
+                loop.sim_ms = round(start_ms + j * tick_ms)
+                iq[j], safe = loop.reference()
+            try:
+                rows = self.stepper.period(iq, inputs.ambient_temp_k, inputs.wind_mps,
+                                           inputs.target_speed_mps)
+            except PlantError as exc:
+                loop.sim_ms = start_ms
+                loop.plant_failed(exc)
+                return
+            loop.sim_ms = round(start_ms + ticks * tick_ms)
+            loop.finish_period(rows, safe, [0] * ticks, 0)
+            loop.housekeeping()
+            if loop.stop_on_fail():
+                break
+
+    def settle_handshake(self) -> None:
+        """Before RUNNING: wait for the answer to the newest IDLE clock (see below).
+
+        A controller that was slow during the IDLE handshake (starting up, or
+        starved) answers a backlog of IDLE clocks; the first answer ends the
+        handshake, and without this wait the rest would arrive after the
+        scenario clock started, as commands at sim time 0 that depend on how
+        busy the machine was. It answers in order, so once the newest clock's
+        answer is in, every older one is too: they stay pre-run frames.
+        """
+        if self.watch is None:
+            self._wait(round(self.timeout_s * 1e9))
+        else:
+            self._await_echo_watched(self.watch)
+        self.loop.port.drain()
+
+    # ----------------------------------------------------------------- waiting
+    def _wait(self, wait_ns: int) -> bool:
+        """Poll until the echo arrives or ``wait_ns`` passed; True when it arrived."""
+        port, commands = self.loop.port, self.loop.commands
+        deadline = self.clock_ns() + wait_ns
+        while not commands.echo_seen:
+            remaining = deadline - self.clock_ns()
+            if remaining <= 0:
+                return False
+            port.poll(remaining / 1e9)
+        return True
+
+    def _await_echo(self) -> None:
+        if self.watch is None:
+            answered = self._await_echo_timed()
+        else:
+            answered = self._await_echo_watched(self.watch)
+        self.loop.port.drain()
+        if answered:
+            self._recently_answered = True
+            return
+        self.timeouts += 1
+        if self._recently_answered:
+            commands = self.loop.commands
+            log.warning("LOCKSTEP: no MCU_Command echoing clock %d at %.2f s (%s)",
+                        commands.awaiting_echo, self.loop.sim_ms / 1000.0, self._why)
+            self.loop.warn(f"lockstep: no answer to clock {commands.awaiting_echo} ({self._why})")
+        self._recently_answered = False
+
+    def _await_echo_watched(self, watch: ControllerWatch) -> bool:
+        loop = self.loop
+        slice_ns = round((SLICE_S if self._recently_answered else DEGRADED_SLICE_S) * 1e9)
+        if self._wait(slice_ns):
+            return True
+        self.waits_beyond_slice += 1
+        start = self.clock_ns()
+        first_cpu: int | None = None
+        idle = 0
+        while True:
+            if not loop.dut_alive():
+                self._why = "the controller exited"
+                return False
+            s = watch.sample()
+            first_cpu = s.cpu_ticks if first_cpu is None else first_cpu
+            delivered = loop.port.clock_delivered()
+            idle = 0 if (s.busy or delivered is False) else idle + 1
+            if idle >= IDLE_SAMPLES:
+                self._why = f"the controller stayed idle for {idle} looks"
+                return False
+            cpu_s = (s.cpu_ticks - first_cpu) / CLOCK_TICKS_PER_S
+            if cpu_s >= CPU_LIMIT_S:
+                self._why = f"the controller used {cpu_s:.1f} s of CPU without answering"
+                return False
+            if (self.clock_ns() - start) / 1e9 > STALL_LIMIT_S:
+                raise BenchStarvedError(
+                    f"LOCKSTEP: the controller stayed runnable for {STALL_LIMIT_S:.0f} s "
+                    f"without getting {CPU_LIMIT_S} s of CPU: the machine is too loaded")
+            if self._wait(slice_ns):
+                return True
+
+    def _await_echo_timed(self) -> bool:
+        """Without a process to watch: wait ``timeout_s`` (wall), degraded after a timeout."""
+        wait_s = self.timeout_s
+        if self.timeouts and not self._recently_answered:
+            wait_s = self.degraded_wait_s
+        if not self.loop.dut_alive():
+            wait_s = 0.0
+        self._why = f"none within {wait_s:.3f} s"
+        return self._wait(round(wait_s * 1e9))

@@ -1,0 +1,192 @@
+"""The run's records, assembled and numbered: frames both ways, one plant record per period.
+
+Every record of a run is made here, live or in a test: :func:`tx_frame_record`
+and :func:`rx_frame_record` for frames, :func:`period_record` for the plant's
+10 ms record from the ticks' output rows. :class:`Recorder` numbers them in
+``seq`` order and hands each to the log sink and the gates; frames of the IDLE
+handshake wait in a buffer until the scenario clock starts and then get their
+negative sim times (the wall time before RunState RUNNING).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from typing import Any, Protocol
+
+import can
+import numpy as np
+
+from hil.codec import Decoded
+from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord
+
+log = logging.getLogger(__name__)
+
+# plant output columns a period record is made of (plant.realtime's output row)
+PERIOD_COLUMNS = (
+    "speed_kmh", "position_m", "grade", "motor_torque_nm", "motor_torque_peak_abs_nm",
+    "iq_a", "iq_peak_abs_a", "iq_ref_a", "motor_speed_rpm", "pedal_torque_nm",
+    "cadence_rpm", "case_temp_k", "winding_temp_k", "pack_temp_k", "ambient_temp_k",
+    "soc_pct", "pack_voltage_v", "pack_current_a", "cross_up", "cross_up_time_s",
+    "cross_up_speed_kmh", "cross_down", "cross_down_time_s", "cross_down_speed_kmh")
+ENERGY_PREFIX = "e_"  # energy-audit columns (J), copied into PeriodRecord.energy_j
+
+
+class RecordSink(Protocol):
+    """Where records go besides the gates (``hil.mcaplog.sink.ProcessLogSink`` or a null sink)."""
+
+    def write_frame(self, rec: FrameRecord) -> None: ...
+    def write_period(self, rec: PeriodRecord) -> None: ...
+    def write_gate_event(self, seq: int, sim_time_s: float, gate: str, verdict: str,
+                         detail: dict[str, Any]) -> None: ...
+    def write_gate_status(self, seq: int, sim_time_s: float, statuses: dict[str, str]) -> None: ...
+    def write_log(self, sim_time_s: float, level: int, name: str, message: str) -> None: ...
+    def flush(self) -> None: ...
+
+
+class GateFeed(Protocol):
+    """The live gate evaluator (``hil.gates.GateSet``)."""
+
+    @property
+    def failed(self) -> bool: ...
+
+    def on_record(self, rec: FrameRecord | PeriodRecord) -> list[Any]: ...
+    def live(self) -> dict[str, Any]: ...
+
+
+def tx_frame_record(name: str, signals: Mapping[str, float], msg: can.Message,
+                    sim_time_s: float, wall_time_ns: int) -> FrameRecord:
+    """A frame the bench sent: its signals plus the E2E CRC and counter it carried."""
+    data = bytes(msg.data)
+    sig = dict(signals)
+    sig[f"{name}_CRC"] = float(data[0])
+    sig[f"{name}_Counter"] = float(data[1] & 0x0F)
+    return FrameRecord(
+        seq=0, sim_time_s=sim_time_s, wall_time_ns=wall_time_ns, direction=DIRECTION_TX,
+        arbitration_id=msg.arbitration_id, is_extended_id=False, is_error_frame=False,
+        is_remote_frame=False, dlc=msg.dlc, data=data, message=name, signals=sig)
+
+
+def rx_frame_record(msg: can.Message, decoded: Decoded, sim_time_s: float,
+                    wall_time_ns: int) -> FrameRecord:
+    """A frame the bench received, with the codec's verdict on it."""
+    return FrameRecord(
+        seq=0, sim_time_s=sim_time_s, wall_time_ns=wall_time_ns, direction=DIRECTION_RX,
+        arbitration_id=msg.arbitration_id, is_extended_id=bool(msg.is_extended_id),
+        is_error_frame=bool(msg.is_error_frame), is_remote_frame=bool(msg.is_remote_frame),
+        dlc=int(msg.dlc), data=bytes(msg.data), message=decoded.message,
+        signals=decoded.signals, errors=tuple(e.name for e in decoded.errors),
+        counter_skipped=decoded.counter_skipped)
+
+
+class PeriodColumns:
+    """Where each period-record quantity sits in a plant output row."""
+
+    def __init__(self, index: Mapping[str, int]) -> None:
+        missing = [c for c in PERIOD_COLUMNS if c not in index]
+        if missing:
+            raise KeyError(f"plant output row lacks {', '.join(missing)}")
+        self.col = {name: index[name] for name in PERIOD_COLUMNS}
+        self.energy = [(k, i) for k, i in index.items() if k.startswith(ENERGY_PREFIX)]
+
+
+def period_record(cols: PeriodColumns, rows: np.ndarray, *, seq: int, sim_time_s: float,
+                  safe_state: bool, suppressed: tuple[str, ...] = (),
+                  tick_lateness_ns: tuple[int, ...] = (), tick_overruns: int = 0,
+                  transport_drops: int = 0, peer_drops: int = 0,
+                  frame_lateness_ns: tuple[int, ...] = (), commands_late: int = 0,
+                  drift_ns: int = 0, controller_wait_ns: int = 0) -> PeriodRecord:
+    """The plant record of one period from its ticks' output rows (one row per tick).
+
+    Instantaneous values are the last tick's; peaks the largest over the ticks;
+    a 25 km/h crossing is the first tick that saw one (its localized time and speed).
+    """
+    c = cols.col
+    last = rows[-1]
+    ups = np.nonzero(rows[:, c["cross_up"]] > 0.5)[0]
+    downs = np.nonzero(rows[:, c["cross_down"]] > 0.5)[0]
+
+    def at(which: np.ndarray, column: str) -> float:
+        return float(rows[which[0], c[column]]) if len(which) else math.nan
+
+    return PeriodRecord(
+        seq=seq, sim_time_s=sim_time_s,
+        speed_kmh=float(last[c["speed_kmh"]]), position_m=float(last[c["position_m"]]),
+        grade=float(last[c["grade"]]), motor_torque_nm=float(last[c["motor_torque_nm"]]),
+        motor_torque_peak_abs_nm=float(rows[:, c["motor_torque_peak_abs_nm"]].max()),
+        iq_a=float(last[c["iq_a"]]), iq_peak_abs_a=float(rows[:, c["iq_peak_abs_a"]].max()),
+        iq_ref_a=float(last[c["iq_ref_a"]]), motor_speed_rpm=float(last[c["motor_speed_rpm"]]),
+        pedal_torque_nm=float(last[c["pedal_torque_nm"]]),
+        cadence_rpm=float(last[c["cadence_rpm"]]), case_temp_k=float(last[c["case_temp_k"]]),
+        winding_temp_k=float(last[c["winding_temp_k"]]),
+        pack_temp_k=float(last[c["pack_temp_k"]]),
+        ambient_temp_k=float(last[c["ambient_temp_k"]]), soc_pct=float(last[c["soc_pct"]]),
+        pack_voltage_v=float(last[c["pack_voltage_v"]]),
+        pack_current_a=float(last[c["pack_current_a"]]), safe_state=bool(safe_state),
+        cross_up_time_s=at(ups, "cross_up_time_s"),
+        cross_up_speed_kmh=at(ups, "cross_up_speed_kmh"),
+        cross_down_time_s=at(downs, "cross_down_time_s"),
+        cross_down_speed_kmh=at(downs, "cross_down_speed_kmh"),
+        suppressed=suppressed, tick_lateness_ns=tick_lateness_ns, tick_overruns=tick_overruns,
+        transport_drops=transport_drops, peer_drops=peer_drops,
+        energy_j={k: float(last[i]) for k, i in cols.energy},
+        frame_lateness_ns=frame_lateness_ns, commands_late=commands_late, drift_ns=drift_ns,
+        controller_wait_ns=controller_wait_ns)
+
+
+class Recorder:
+    """Numbers the run's records and hands them to the log sink and the gates, in order."""
+
+    def __init__(self, sink: RecordSink, gates: GateFeed) -> None:
+        self.sink, self.gates = sink, gates
+        self.seq = 0
+        self.running = False
+        self._pre_run: list[FrameRecord] = []
+        self._held: list[FrameRecord] | None = None
+
+    def next_seq(self) -> int:
+        self.seq += 1
+        return self.seq
+
+    def frame(self, rec: FrameRecord) -> None:
+        """Record a frame: at once while running, at the clock's start before it."""
+        if not self.running:
+            self._pre_run.append(rec)
+            return
+        if self._held is not None:
+            self._held.append(rec)
+            return
+        rec.seq = self.next_seq()
+        self.emit(rec)
+
+    def hold(self) -> None:
+        """Keep frames back until :meth:`release` (records made meanwhile go first)."""
+        self._held = []
+
+    def release(self) -> None:
+        held, self._held = self._held or [], None
+        for rec in held:
+            rec.seq = self.next_seq()
+            self.emit(rec)
+
+    def start_clock(self, now_ns: int) -> None:
+        """RunState RUNNING from ``now_ns``: the handshake's frames get negative sim times."""
+        self.running = True
+        for rec in self._pre_run:
+            rec.sim_time_s = (rec.wall_time_ns - now_ns) / 1e9
+            rec.seq = self.next_seq()
+            self.emit(rec)
+        self._pre_run.clear()
+
+    def emit(self, rec: FrameRecord | PeriodRecord) -> None:
+        if isinstance(rec, FrameRecord):
+            self.sink.write_frame(rec)
+        else:
+            self.sink.write_period(rec)
+        for ev in self.gates.on_record(rec):
+            self.sink.write_gate_event(ev.seq, ev.sim_time_s, ev.gate, str(ev.verdict), ev.detail)
+            log.info("gate %s -> %s at %.3f s %s", ev.gate, ev.verdict, ev.sim_time_s, ev.detail)
+            self.sink.write_log(ev.sim_time_s, logging.WARNING if str(ev.verdict) == "FAIL"
+                                else logging.INFO, "hil.gates",
+                                f"{ev.gate}: {ev.verdict} {ev.detail}")

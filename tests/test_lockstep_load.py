@@ -1,0 +1,109 @@
+"""LOCKSTEP verdicts do not depend on the machine: a starved or loaded run equals a quiet one.
+
+The same scenario runs three times against the real reference controller over
+sealed udp_multicast: on a quiet machine; with the controller stopped
+(SIGSTOP) for 2 s early and 3 s mid-run, longer than any wall-clock timeout would
+allow, the extreme of a controller starved of CPU; and with CPU hogs on both cores. The
+three ``summary.json`` must agree in every verdict and figure, wall-clock
+figures aside (:mod:`hil.summary_diff`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hil.summary_diff import differences
+
+pytestmark = pytest.mark.sealed
+
+GROUP = "239.74.163.7"
+SCENARIO = "reference_cycle"  # 60 s of sim time, several seconds of wall time
+# figures of the IDLE handshake, which is on the wall clock by design (ICD): how many IDLE
+# periods pass before the controller's first command depends on how fast it starts
+HANDSHAKE = ("/bench/frames_rx", "/bench/frames_tx", "/gates/bench_health/figures/frames_rx",
+             "/gates/bench_health/figures/frames_tx", "/gates/bench_health/figures/rx_records",
+             "/gates/bench_health/figures/tx_records",
+             "/gates/e2e_integrity/figures/frames_checked")  # counts the handshake's MCU frames
+
+
+def _differences(a: dict, b: dict) -> list[str]:
+    a, b = dict(a), dict(b)
+    a["dut"] = b["dut"] = None  # the command line names each run's own pid file
+    return [d for d in differences(a, b) if not d.startswith(HANDSHAKE)]
+
+
+def _bench(out: Path, pidfile: Path) -> subprocess.Popen[str]:
+    # the wrapper writes the controller's pid, then becomes it (exec keeps the pid)
+    controller = (f"/bin/sh -c 'echo $$ > {pidfile}; exec {sys.executable} "
+                  f"-m hil.controller.main'")
+    argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario", SCENARIO,
+            "--controller", controller, "--interface", "udp_multicast", "--channel", GROUP,
+            "--time-mode", "lockstep", "--out", str(out), "--quiet", "--no-report"]
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            stdin=subprocess.DEVNULL)
+
+
+def _finish(proc: subprocess.Popen[str], out: Path) -> dict:
+    output, _ = proc.communicate(timeout=600)
+    assert (out / "summary.json").exists(), output
+    return json.loads((out / "summary.json").read_text())
+
+
+def _pid(pidfile: Path) -> int:
+    end = time.monotonic() + 60
+    while time.monotonic() < end:
+        if pidfile.exists() and pidfile.read_text().strip():
+            return int(pidfile.read_text())
+        time.sleep(0.05)
+    raise AssertionError("the controller never wrote its pid")
+
+
+@pytest.fixture(scope="module")
+def quiet(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    out = tmp_path_factory.mktemp("quiet")
+    return _finish(_bench(out, out / "pid"), out)
+
+
+def test_quiet_run_is_what_the_others_are_compared_with(quiet: dict) -> None:
+    assert quiet["verdict"] == "PASS", quiet["gates"]
+    assert quiet["gates"]["command_timing"]["figures"]["responses"] == 6000
+
+
+def _stop(pid: int, for_s: float) -> None:
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        time.sleep(for_s)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
+def test_a_controller_stopped_for_seconds_changes_nothing(quiet: dict, tmp_path: Path) -> None:
+    proc = _bench(tmp_path, tmp_path / "pid")
+    pid = _pid(tmp_path / "pid")
+    time.sleep(1.0)  # early: in the IDLE handshake or the first periods
+    _stop(pid, 2.0)
+    time.sleep(3.0)  # well into the run
+    _stop(pid, 3.0)
+    stopped = _finish(proc, tmp_path)
+    assert stopped["wall_duration_s"] > 3.0  # the bench really waited through the stop
+    assert _differences(quiet, stopped) == []
+
+
+def test_cpu_hogs_on_both_cores_change_nothing(quiet: dict, tmp_path: Path) -> None:
+    n = 2 * (os.cpu_count() or 2)
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        loaded = _finish(_bench(tmp_path, tmp_path / "pid"), tmp_path)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    assert _differences(quiet, loaded) == []
