@@ -104,7 +104,9 @@ def main() -> int:
         argv = netns.sealed_argv([sys.executable, *sys.argv])
         os.execvp(argv[0], argv)
 
-    import can
+
+
+    from can.interfaces.udp_multicast import UdpMulticastBus
 
     import hil.pacers.lockstep as lockstep
     from hil import recorder
@@ -115,14 +117,12 @@ def main() -> int:
     from hil.mcaplog.sink import ProcessLogSink
     from hil.transport import UdpDropCounter
     from plant.realtime import PeriodStepper
-
-    udp_bus = can.interfaces.udp_multicast.UdpMulticastBus
     b = Budget()
     b.wrap(PeriodStepper, "period", "plant (one dispatch of 10 ticks)")
     b.wrap(Codec, "encode", "codec: encode")
     b.wrap(Codec, "decode", "codec: decode")
-    b.wrap(udp_bus, "send", "send (python-can + sendto)")
-    b.wrap(udp_bus, "recv", "waiting for the controller (recv)")
+    b.wrap(UdpMulticastBus, "send", "send (python-can + sendto)")
+    b.wrap(UdpMulticastBus, "recv", "waiting for the controller (recv)")
     b.wrap(FramePort, "send_encoded", "frame records, echo filter")
     b.wrap(FramePort, "_handle", "frame records, echo filter")
     b.wrap(GateSet, "on_record", "gates")

@@ -89,6 +89,8 @@ class PeriodColumns:
             raise KeyError(f"plant output row lacks {', '.join(missing)}")
         self.col = {name: index[name] for name in PERIOD_COLUMNS}
         self.energy = [(k, i) for k, i in index.items() if k.startswith(ENERGY_PREFIX)]
+        self.peak_cols = [index["motor_torque_peak_abs_nm"], index["iq_peak_abs_a"]]
+        self.cross_cols = [index["cross_up"], index["cross_down"]]
 
 
 def period_record(cols: PeriodColumns, rows: np.ndarray, *, seq: int, sim_time_s: float,
@@ -103,34 +105,36 @@ def period_record(cols: PeriodColumns, rows: np.ndarray, *, seq: int, sim_time_s
     a 25 km/h crossing is the first tick that saw one (its localized time and speed).
     """
     c = cols.col
-    last = rows[-1]
-    ups = np.nonzero(rows[:, c["cross_up"]] > 0.5)[0]
-    downs = np.nonzero(rows[:, c["cross_down"]] > 0.5)[0]
+    last = rows[-1].tolist()  # one conversion: Python floats for every field
+    peaks = rows[:, cols.peak_cols].max(axis=0).tolist()
+    seen = rows[:, cols.cross_cols] > 0.5
+    up_at = int(seen[:, 0].argmax()) if seen[:, 0].any() else -1
+    down_at = int(seen[:, 1].argmax()) if seen[:, 1].any() else -1
 
-    def at(which: np.ndarray, column: str) -> float:
-        return float(rows[which[0], c[column]]) if len(which) else math.nan
+    def at(tick: int, column: str) -> float:
+        return float(rows[tick, c[column]]) if tick >= 0 else math.nan
 
     return PeriodRecord(
         seq=seq, sim_time_s=sim_time_s,
-        speed_kmh=float(last[c["speed_kmh"]]), position_m=float(last[c["position_m"]]),
-        grade=float(last[c["grade"]]), motor_torque_nm=float(last[c["motor_torque_nm"]]),
-        motor_torque_peak_abs_nm=float(rows[:, c["motor_torque_peak_abs_nm"]].max()),
-        iq_a=float(last[c["iq_a"]]), iq_peak_abs_a=float(rows[:, c["iq_peak_abs_a"]].max()),
-        iq_ref_a=float(last[c["iq_ref_a"]]), motor_speed_rpm=float(last[c["motor_speed_rpm"]]),
-        pedal_torque_nm=float(last[c["pedal_torque_nm"]]),
-        cadence_rpm=float(last[c["cadence_rpm"]]), case_temp_k=float(last[c["case_temp_k"]]),
-        winding_temp_k=float(last[c["winding_temp_k"]]),
-        pack_temp_k=float(last[c["pack_temp_k"]]),
-        ambient_temp_k=float(last[c["ambient_temp_k"]]), soc_pct=float(last[c["soc_pct"]]),
-        pack_voltage_v=float(last[c["pack_voltage_v"]]),
-        pack_current_a=float(last[c["pack_current_a"]]), safe_state=bool(safe_state),
-        cross_up_time_s=at(ups, "cross_up_time_s"),
-        cross_up_speed_kmh=at(ups, "cross_up_speed_kmh"),
-        cross_down_time_s=at(downs, "cross_down_time_s"),
-        cross_down_speed_kmh=at(downs, "cross_down_speed_kmh"),
+        speed_kmh=last[c["speed_kmh"]], position_m=last[c["position_m"]],
+        grade=last[c["grade"]], motor_torque_nm=last[c["motor_torque_nm"]],
+        motor_torque_peak_abs_nm=peaks[0],
+        iq_a=last[c["iq_a"]], iq_peak_abs_a=peaks[1],
+        iq_ref_a=last[c["iq_ref_a"]], motor_speed_rpm=last[c["motor_speed_rpm"]],
+        pedal_torque_nm=last[c["pedal_torque_nm"]],
+        cadence_rpm=last[c["cadence_rpm"]], case_temp_k=last[c["case_temp_k"]],
+        winding_temp_k=last[c["winding_temp_k"]],
+        pack_temp_k=last[c["pack_temp_k"]],
+        ambient_temp_k=last[c["ambient_temp_k"]], soc_pct=last[c["soc_pct"]],
+        pack_voltage_v=last[c["pack_voltage_v"]],
+        pack_current_a=last[c["pack_current_a"]], safe_state=bool(safe_state),
+        cross_up_time_s=at(up_at, "cross_up_time_s"),
+        cross_up_speed_kmh=at(up_at, "cross_up_speed_kmh"),
+        cross_down_time_s=at(down_at, "cross_down_time_s"),
+        cross_down_speed_kmh=at(down_at, "cross_down_speed_kmh"),
         suppressed=suppressed, tick_lateness_ns=tick_lateness_ns, tick_overruns=tick_overruns,
         transport_drops=transport_drops, peer_drops=peer_drops,
-        energy_j={k: float(last[i]) for k, i in cols.energy},
+        energy_j={k: last[i] for k, i in cols.energy},
         frame_lateness_ns=frame_lateness_ns, commands_late=commands_late, drift_ns=drift_ns,
         controller_wait_ns=controller_wait_ns)
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 
-pytestmark = [pytest.mark.sealed, pytest.mark.e2e]
+pytestmark = [pytest.mark.sealed, pytest.mark.heavy]
 
 GROUP = "239.74.163.2"
 CONTROLLER = f"{sys.executable} -m hil.controller.main"

@@ -16,6 +16,8 @@ from hil.mcaplog.writer import RunLogWriter
 from hil.records import FrameRecord
 from hil.summary import build_summary
 
+pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
+
 CLIMB = ramp([(0.0, 20.0), (4.0088, 28.0)])
 EXERCISED = ("cutoff_command", "current_cap", "e2e_integrity", "command_timing", "bench_health")
 

@@ -41,7 +41,7 @@ from control.law import IQ_CAP_A
 from hil import netns
 from hil.controller.faults import FIRMWARE_REFERENCE, ControllerOptions
 
-pytestmark = pytest.mark.sealed
+pytestmark = [pytest.mark.sealed, pytest.mark.heavy]
 
 GROUP = netns.SEALED_GROUP_IPV4  # 239.74.163.2
 EXE = shutil.which("hil-controller", path=str(Path(sys.executable).parent)) or "hil-controller"

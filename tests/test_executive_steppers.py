@@ -24,6 +24,20 @@ from plant.params import default_params
 from plant.realtime import PeriodStepper, TickStepper
 from plant.state import initial_state
 
+pytestmark = pytest.mark.heavy  # JAX compilations: not in --fast
+
+
+@pytest.fixture(scope="module")
+def period_stepper() -> PeriodStepper:
+    params = default_params()
+    return PeriodStepper(params, initial_state(params), 10)
+
+
+@pytest.fixture(scope="module")
+def tick_stepper() -> TickStepper:
+    params = default_params()
+    return TickStepper(params, initial_state(params))
+
 
 @pytest.fixture
 def bus() -> Iterator[can.BusABC]:
@@ -42,23 +56,22 @@ def _executive(bus: can.BusABC, stepper: object, time_mode: str) -> Executive:
 
 
 @pytest.mark.parametrize("time_mode", ["REALTIME", "SCALED"])
-def test_paced_modes_refuse_a_tick_stepper(bus: can.BusABC, time_mode: str) -> None:
-    params = default_params()
-    stepper = TickStepper(params, initial_state(params))
+def test_paced_modes_refuse_a_tick_stepper(bus: can.BusABC, time_mode: str,
+                                           tick_stepper: TickStepper) -> None:
+    stepper = tick_stepper
     with pytest.raises(ConfigError,
                        match=rf"{time_mode} needs a plant stepper with an advance\(\)"):
         _executive(bus, stepper, time_mode)
 
 
-def test_lockstep_refuses_a_tick_stepper(bus: can.BusABC) -> None:
-    params = default_params()
-    stepper = TickStepper(params, initial_state(params))
+def test_lockstep_refuses_a_tick_stepper(bus: can.BusABC, tick_stepper: TickStepper) -> None:
+    stepper = tick_stepper
     with pytest.raises(ConfigError, match=r"LOCKSTEP needs a plant stepper with a period\(\)"):
         _executive(bus, stepper, "LOCKSTEP")
 
 
 @pytest.mark.parametrize("time_mode", ["LOCKSTEP", "REALTIME", "SCALED"])
-def test_the_period_stepper_serves_every_mode(bus: can.BusABC, time_mode: str) -> None:
-    params = default_params()
-    ex = _executive(bus, PeriodStepper(params, initial_state(params), 10), time_mode)
+def test_the_period_stepper_serves_every_mode(bus: can.BusABC, time_mode: str,
+                                              period_stepper: PeriodStepper) -> None:
+    ex = _executive(bus, period_stepper, time_mode)
     assert ex.counters.frames_tx == 0 and ex.stop_reason == "completed"

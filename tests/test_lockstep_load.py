@@ -22,7 +22,7 @@ import pytest
 
 from hil.summary_diff import differences
 
-pytestmark = [pytest.mark.sealed, pytest.mark.e2e]
+pytestmark = [pytest.mark.sealed, pytest.mark.heavy]
 
 GROUP = "239.74.163.7"
 SCENARIO = "reference_cycle"  # 60 s of sim time, several seconds of wall time

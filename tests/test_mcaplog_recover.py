@@ -23,6 +23,8 @@ from hil.mcaplog.recover import recover_file
 from hil.mcaplog.writer import RunLogWriter
 from hil.records import FrameRecord, PeriodRecord
 
+pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
+
 FILES = Path(__file__).resolve().parent / "files"
 STEADY_WRITER = FILES / "mcaplog_steady_writer.py"
 MAX_LOSS_S = 1.0  # bench.md: a run killed with SIGKILL loses at most the last second

@@ -12,6 +12,8 @@ from plant.partition import to_vector
 from plant.realtime import _flat_tick
 from plant.state import initial_state
 
+pytestmark = pytest.mark.heavy  # JAX compilations: not in --fast
+
 OPTION = f"{SMALL_LOOP_OPTION}=1000000000"
 
 

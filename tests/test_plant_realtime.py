@@ -16,6 +16,8 @@ from plant.route import Route
 from plant.state import initial_state
 from plant.step import TickOutputs
 
+pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
+
 AMBIENT_K = 298.15
 BENCH_FIELDS = [
     "time_s", "position_m", "grade", "speed_mps", "speed_kmh", "wheel_speed_kmh",

@@ -22,6 +22,8 @@ from plant.runner import (
 from plant.state import initial_state
 from plant.step import TickOutputs
 
+pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
+
 AMBIENT_K = 298.15
 IQ_A = 12.0
 

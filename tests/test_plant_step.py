@@ -22,6 +22,8 @@ from plant.step import (
     step,
 )
 
+pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
+
 TRACES: list[int] = []
 AMBIENT_K = 298.15
 

@@ -16,6 +16,8 @@ from plant.runner import constant_schedule, run_offline
 from plant.state import initial_state
 from plant.sweep import run_sweep
 
+pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
+
 
 def variant(mass_kg: float, ambient_k: float) -> tuple:
     base = default_params(Route.constant(0.04))

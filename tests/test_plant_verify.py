@@ -12,6 +12,8 @@ from plant import verify
 from plant.audit import IN_TERMS, OUT_TERMS, STORED_TERMS, audit_table
 from plant.runner import OfflineResult
 
+pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
+
 V0_TERMINAL_KMH = 50.73
 V0_AT_20S_KMH = 32.3
 COAST_TERMINAL_KMH = 32.4

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = [pytest.mark.sealed, pytest.mark.e2e]
+pytestmark = [pytest.mark.sealed, pytest.mark.heavy]
 
 SCENARIO = str(Path(__file__).parent / "files" / "gates_descent.toml")
 CONTROLLER_GATES = ("cutoff_command", "cutoff_torque", "reengage_hysteresis", "current_cap",

@@ -30,6 +30,8 @@ from test_report_html import check_report_dir, fetchable_refs
 from hil.report import GENERATED_KEY, write_reports
 from hil.report.values import format_value
 
+pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
+
 RUN_TIMEOUT_S = 600
 CONTROLLERS = {"pass": "hil-controller", "fail": "hil-controller --fault over-cap"}
 

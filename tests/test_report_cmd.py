@@ -11,6 +11,8 @@ from test_report_html import check_report_dir, write_synthetic_mcap
 
 from hil.report import REPORT_FILES
 
+pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
+
 
 def _hil(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "hil.cli.main", *args], capture_output=True,

@@ -25,6 +25,8 @@ from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, R
 from hil.report import REPORT_FILES, write_reports
 from hil.report.values import format_value, json_safe
 
+pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
+
 PERIOD_S = 0.01
 TX_IDS = {0x200: "BENCH_Wheel", 0x201: "BENCH_Pedal", 0x202: "BENCH_Motor", 0x2F0: "BENCH_Clock"}
 

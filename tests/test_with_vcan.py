@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
+
 REPO = Path(__file__).resolve().parent.parent
 WITH_VCAN = REPO / "scripts" / "with-vcan"
 SEALED = REPO / "scripts" / "sealed"
