@@ -1,7 +1,9 @@
-"""Codec cost per frame: encode (range checks + cantools + E2E CRC) and decode (never-raise path).
+"""Codec cost per frame, the DBC-compiled fast path against cantools' packing, in one run.
 
-Run: /work/venv/bin/python benchmarks/bench_codec.py [--frames N]
-Prints median and p99 per call in microseconds, and the breakdown of one encode.
+Run: .venv/bin/python benchmarks/bench_codec.py [--frames N]
+Prints median and p99 per call in microseconds for encode (range checks, packing, E2E CRC)
+and decode (the never-raise path), once with the fast path of ``hil/fastpack.py`` and once
+with the same codec packing and unpacking through cantools, and the breakdown of one encode.
 """
 
 from __future__ import annotations
@@ -40,15 +42,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--frames", type=int, default=20000)
     n = parser.parse_args().frames
-    codec = Codec.load()
-    rx = Codec.load()
-    print(f"{'message':<14} {'encode p50':>10} {'p99':>7} {'decode p50':>10} {'p99':>7}  (us)")
+    print(f"{'message':<14} {'path':<9} {'encode p50':>10} {'p99':>7} {'decode p50':>10} "
+          f"{'p99':>7}  (us)")
     for name, signals in SIGNALS.items():
-        enc = _time(partial(codec.encode, name, signals), n)
-        frames = [codec.encode(name, signals) for _ in range(n)]
-        it = iter(frames)
-        dec = _time(lambda it=it: rx.decode(next(it)), n)  # type: ignore[misc]
-        print(f"{name:<14} {enc[0]:>10.1f} {enc[1]:>7.1f} {dec[0]:>10.1f} {dec[1]:>7.1f}")
+        for path in ("fast", "cantools"):
+            codec, rx = Codec.load(), Codec.load()
+            if path == "cantools":
+                for c in (codec, rx):
+                    object.__setattr__(c._spec(name), "fast", None)
+            enc = _time(partial(codec.encode, name, signals), n)
+            frames = [codec.encode(name, signals) for _ in range(n)]
+            it = iter(frames)
+            dec = _time(lambda it=it, rx=rx: rx.decode(next(it)), n)  # type: ignore[misc]
+            print(f"{name:<14} {path:<9} {enc[0]:>10.1f} {enc[1]:>7.1f} {dec[0]:>10.1f} "
+                  f"{dec[1]:>7.1f}")
+    codec = Codec.load()
     msg = codec.db.get_message_by_name("MCU_Command")
     data = {**SIGNALS["MCU_Command"], "MCU_Command_CRC": 0, "MCU_Command_Counter": 0}
     payload = msg.encode(data, strict=False)

@@ -8,7 +8,8 @@ plant, or 0 (the power stage's safe state) when no valid command has arrived
 for more than ``command_timeout_s`` of sim time (:mod:`hil.command`).
 
 The jobs live in their own modules: frame I/O and echo filtering
-(:mod:`hil.frameport`), records and their order (:mod:`hil.recorder`), the
+(:mod:`hil.frameport`), the period's frames (:mod:`hil.transmit`), records and
+their order (:mod:`hil.recorder`), the
 controller's commands and the safe state (:mod:`hil.command`), drop-outs
 (:mod:`hil.dropouts`), log flushing and progress (:mod:`hil.housekeeping`), and
 one pacer per time mode (:mod:`hil.pacers`). This module wires them together:
@@ -45,6 +46,7 @@ from hil.pacers.lockstep import LockstepPacer
 from hil.pacers.realtime import RealtimePacer, ScaledPacer
 from hil.recorder import GateFeed, PeriodColumns, Recorder, RecordSink, period_record
 from hil.records import FrameRecord, Injection, PeriodRecord, RunEnd
+from hil.transmit import Prepared, Transmitter
 from hil.txschedule import (
     CLOCK_MESSAGE,
     COMMAND_MESSAGE,
@@ -80,15 +82,6 @@ class ExecConfig:
     stop_on_fail: bool = False
     progress_interval_s: float = 0.5
     flush_interval_ns: int = 50_000_000  # hand records to the log writer every 50 ms of wall time
-
-
-@dataclass(frozen=True, slots=True)
-class Prepared:
-    """A frame encoded ahead of its send."""
-
-    name: str
-    signals: dict[str, float]
-    msg: can.Message
 
 
 @dataclass
@@ -144,6 +137,9 @@ class Executive:
         self.port = FramePort(bus, codec, sim_time_s=self._frame_time_s,
                               on_tx=self.recorder.frame, on_rx=self._on_rx,
                               clock_ns=clock_ns, counters=self.counters)
+        self.transmitter = Transmitter(codec, self.port, self.schedule, self.mapper,
+                                       self.dropouts, self.commands,
+                                       time_mode=config.time_mode, time_scale=config.time_scale)
         self.housekeeper = Housekeeper(
             sink, gates, duration_s=config.duration_s,
             flush_interval_ns=config.flush_interval_ns,
@@ -200,45 +196,18 @@ class Executive:
 
         ``row``: the plant outputs the sensor frames carry (None: the latest period's).
         """
-        row = self._row if row is None else row
         running = self.recorder.running
-        t_s = self._sim_time_s()
         if running:
-            self._period_suppressed = self.dropouts.active(t_s)
-        out = []
-        for name in self.schedule.due(self._sim_ms if running else self._idle_ms):
-            if name == CLOCK_MESSAGE:
-                signals = clock_signals(run_state, self._sim_ms, self.cfg.time_mode,
-                                        self.cfg.time_scale)
-            elif running and self.dropouts.suppressed(name, t_s):
-                continue
-            else:
-                signals = self.mapper.signals(name, row)
-            out.append(Prepared(name, signals, self.codec.encode(name, signals)))
-        return out
+            self._period_suppressed = self.dropouts.active(self._sim_time_s())
+        return self.transmitter.prepare(run_state, self._sim_ms if running else self._idle_ms,
+                                        self._sim_ms, self._row if row is None else row, running)
 
     def reprepare(self, prepared: list[Prepared], row: np.ndarray) -> list[Prepared]:
-        """The same frames (same alive counters) for another plant output row."""
-        out = []
-        for p in prepared:
-            if p.name == CLOCK_MESSAGE:
-                out.append(p)
-                continue
-            signals = self.mapper.signals(p.name, row)
-            out.append(Prepared(p.name, signals, self.codec.encode(
-                p.name, signals, counter=p.msg.data[1] & 0x0F)))
-        return out
+        return self.transmitter.reprepare(prepared, row)
 
     def send_prepared(self, prepared: list[Prepared],
                       on_sent: Callable[[], None] | None = None) -> None:
-        for p in prepared:
-            data = self.port.send_encoded(p.name, p.signals, p.msg)
-            if data is None:
-                continue
-            if p.name == CLOCK_MESSAGE:
-                self.commands.clock_sent(data[1] & 0x0F)
-            if on_sent is not None:
-                on_sent()
+        self.transmitter.send(prepared, on_sent)
 
     def hold_frames(self) -> None:
         self.recorder.hold()

@@ -1,0 +1,86 @@
+"""What the bench sends each period: the due frames, encoded ahead of their send if need be.
+
+The schedule (:mod:`hil.txschedule`) says which frames are due at a sim time;
+:class:`Transmitter` builds them from a plant output row (the sensor frames,
+clamped to their DBC ranges) and the clock's state, withholds what a
+drop-out suppresses, encodes them with fresh alive counters and CRCs
+(:meth:`Transmitter.prepare`), and sends them in ICD order
+(:meth:`Transmitter.send`). A paced bench prepares a period's frames before
+their due time and, when a command changed the plant meanwhile, prepares them
+again for the new row with the same counters (:meth:`Transmitter.reprepare`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+import numpy as np
+
+from hil.codec import Codec
+from hil.command import CommandTracker
+from hil.dropouts import DropoutPlan
+from hil.frameport import FramePort
+from hil.txschedule import CLOCK_MESSAGE, Schedule, SignalMapper, clock_signals
+
+
+@dataclass(frozen=True, slots=True)
+class Prepared:
+    """A frame encoded ahead of its send."""
+
+    name: str
+    signals: dict[str, float]
+    msg: can.Message
+
+
+class Transmitter:
+    """Builds, encodes and sends the bench's frames of one period."""
+
+    def __init__(self, codec: Codec, port: FramePort, schedule: Schedule, mapper: SignalMapper,
+                 dropouts: DropoutPlan, commands: CommandTracker, *, time_mode: str,
+                 time_scale: int) -> None:
+        self.codec, self.port, self.schedule, self.mapper = codec, port, schedule, mapper
+        self.dropouts, self.commands = dropouts, commands
+        self.time_mode, self.time_scale = time_mode, time_scale
+
+    def prepare(self, run_state: str, schedule_ms: int, sim_ms: int, row: np.ndarray,
+                running: bool) -> list[Prepared]:
+        """The frames due at ``schedule_ms`` on the schedule, the clock saying ``sim_ms``.
+
+        While ``running``, drop-outs active at ``sim_ms`` withhold their frames.
+        """
+        t_s = sim_ms / 1000.0
+        out = []
+        for name in self.schedule.due(schedule_ms):
+            if name == CLOCK_MESSAGE:
+                signals = clock_signals(run_state, sim_ms, self.time_mode, self.time_scale)
+            elif running and self.dropouts.suppressed(name, t_s):
+                continue
+            else:
+                signals = self.mapper.signals(name, row)
+            out.append(Prepared(name, signals, self.codec.encode(name, signals)))
+        return out
+
+    def reprepare(self, prepared: list[Prepared], row: np.ndarray) -> list[Prepared]:
+        """The same frames (same alive counters) for another plant output row."""
+        out = []
+        for p in prepared:
+            if p.name == CLOCK_MESSAGE:
+                out.append(p)
+                continue
+            signals = self.mapper.signals(p.name, row)
+            out.append(Prepared(p.name, signals, self.codec.encode(
+                p.name, signals, counter=p.msg.data[1] & 0x0F)))
+        return out
+
+    def send(self, prepared: list[Prepared], on_sent: Callable[[], None] | None = None) -> None:
+        """Send in order; ``on_sent`` right after each frame went out."""
+        for p in prepared:
+            data = self.port.send_encoded(p.name, p.signals, p.msg)
+            if data is None:
+                continue
+            if p.name == CLOCK_MESSAGE:
+                self.commands.clock_sent(data[1] & 0x0F)
+            if on_sent is not None:
+                on_sent()
