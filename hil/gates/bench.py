@@ -64,6 +64,7 @@ class BenchHealth(Gate):
         self.end: RunEnd | None = None
         self.overrun_failed = False
         self.paced = self.ctx.info.time_mode.upper() in ("REALTIME", "SCALED")
+        self._overrun_problem = "frame overrun" if self.paced else "tick overrun"
 
     def on_frame(self, rec: FrameRecord) -> None:
         if rec.direction == DIRECTION_RX:
@@ -90,7 +91,7 @@ class BenchHealth(Gate):
         if not self.overrun_failed and self.overruns > self.th["max_overruns"]:
             self.overrun_failed = True
             self.violate(rec.seq, rec.sim_time_s, {
-                "problem": "tick overrun", "overruns": self.overruns,
+                "problem": self._overrun_problem, "overruns": self.overruns,
                 "max_overruns": self.th["max_overruns"]})
 
     def close(self, end: RunEnd) -> None:
@@ -101,7 +102,7 @@ class BenchHealth(Gate):
         if not self.overrun_failed and overruns > self.th["max_overruns"]:
             self.overrun_failed = True
             self.violate(end.seq, end.sim_time_s, {
-                "problem": "tick overrun", "overruns": overruns,
+                "problem": self._overrun_problem, "overruns": overruns,
                 "max_overruns": self.th["max_overruns"]})
         if end.stop_reason == "bench_starved":
             self.violate(end.seq, end.sim_time_s, {

@@ -299,6 +299,8 @@ def battery_plot(plant: PlantSeries) -> Plot:
 
 
 def lateness_plot(plant: PlantSeries, time_mode: str, th: Thresholds) -> Plot:
+    if plant.frame_lateness_us.size:
+        return _frame_lateness_plot(plant.frame_lateness_us, th)
     title = "Tick lateness"
     lat = plant.tick_lateness_us
     if lat.size == 0:
@@ -343,3 +345,29 @@ def all_plots(plant: PlantSeries, cmd: CommandSeries, th: Thresholds, time_mode:
         battery_plot(plant),
         lateness_plot(plant, time_mode, th),
     ]
+
+
+def _frame_lateness_plot(lat: np.ndarray, th: Thresholds) -> Plot:
+    """Paced runs: how late each frame went out against its due time (what is judged)."""
+    fig = new_figure(10.0, 3.0)
+    ax = fig.subplots()
+    top = max(float(np.max(lat)), th.lateness_p99_us * 1.5, 1.0)
+    bins = np.linspace(min(0.0, float(np.min(lat))), top, 120)
+    ax.hist(lat, bins=bins.tolist(), color="#1f4e79", log=True)
+    ax.set_ylim(bottom=0.8)
+    p50, p99 = (float(v) for v in np.percentile(lat, [50.0, 99.0]))
+    ax.axvline(p50, color="#70ad47", linewidth=1.0, label=f"p50 {p50:.1f} us")
+    ax.axvline(p99, color="#ed7d31", linewidth=1.0, label=f"p99 {p99:.1f} us")
+    ax.axvline(th.lateness_p99_us, color="#c00000", linewidth=1.2, linestyle="--",
+               label=f"p99 limit {th.lateness_p99_us:g} us")
+    ax.set_xlabel("frame lateness [us]")
+    ax.set_ylabel("frames")
+    ax.legend(loc="upper right", fontsize=7)
+    ax.grid(True, linewidth=0.3)
+    over = int((lat > 1000.0).sum())
+    caption = (
+        f"How late each of the run's {lat.size} frames went out against its due time on the "
+        "DBC schedule (log count scale). Read: the bulk should sit near zero; the p99 line "
+        f"must lie left of the dashed {th.lateness_p99_us:g} us limit, and no frame may be "
+        f"more than 1 ms late (here {over}). Max: {float(np.max(lat)):.1f} us.")
+    return Plot("lateness", "Frame lateness", figure_to_inline_svg(fig, "lateness"), caption)

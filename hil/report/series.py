@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from operator import attrgetter
 
 import numpy as np
@@ -52,6 +52,8 @@ class PlantSeries:
     cross_up_time_s: FloatArray  # exact 25 km/h upward crossings, one element per crossing
     cross_up_speed_kmh: FloatArray
     tick_lateness_us: FloatArray  # every tick of the run
+    frame_lateness_us: FloatArray = field(  # every paced frame (REALTIME, SCALED)
+        default_factory=lambda: np.zeros(0))
 
     def __len__(self) -> int:
         return int(self.time_s.size)
@@ -103,6 +105,8 @@ def plant_series(periods: Sequence[PeriodRecord]) -> PlantSeries:
         cross_up_time_s=np.asarray(cross_t, dtype=np.float64),
         cross_up_speed_kmh=np.asarray(cross_v, dtype=np.float64),
         tick_lateness_us=lateness,
+        frame_lateness_us=np.fromiter(
+            (ns for p in periods for ns in p.frame_lateness_ns), dtype=np.float64) / 1000.0,
     )
 
 
