@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from array import array
+from collections import deque
 from typing import Any, ClassVar
 
 from hil.gates.base import (
@@ -104,7 +105,10 @@ class CommandTiming(Gate):
     received ``MCU_Command`` frames of the run (sim time >= 0; in LOCKSTEP
     that is the sim time at which the bench got each command). Periods out
     of tolerance that overlap a bench fault are excused and left out of the
-    fraction. A gap longer than ``max_gap_s`` is a violation as soon as a
+    fraction; whether a period overlaps one is decided once the plant record of the
+    period the command arrived in is in (it carries the bench's timing and the
+    controller's wait for a CPU in that period), so live and offline agree. A gap
+    longer than ``max_gap_s`` is a violation as soon as a
     plant record shows it (the controller need not come back for it to be
     seen; the first gap is measured from the run's start at sim time 0), and
     so is a run that ended ``controller_lost``; a gap overlapping
@@ -141,6 +145,7 @@ class CommandTiming(Gate):
         self.clock_wall_ns: dict[int, int] = {}
         self.clocks_sent = 0
         self.trailing_s: float | None = None
+        self.pending: deque[tuple[int, float, float]] = deque()  # (seq, from_s, to_s)
         expected = self.ctx.info.duration_s / self.th["period_s"]
         self.allowance = (1.0 - self.th["min_in_tolerance_fraction"]) * expected
 
@@ -172,13 +177,21 @@ class CommandTiming(Gate):
         if dt > self.th["max_gap_s"] + EPS_S:
             self._gap(rec.seq, last, t, closed=True)
         if abs(dt - self.th["period_s"]) > self.th["tolerance_s"] + EPS_S:
+            # judged once the plant record of the period it arrived in is in: that record
+            # says whether the bench (or the machine, for the controller) was unhealthy then
+            self.pending.append((rec.seq, last, t))
+
+    def _judge(self, upto_s: float) -> None:
+        """Decide the out-of-tolerance periods that ended by ``upto_s`` (a closed period)."""
+        while self.pending and self.pending[0][2] <= upto_s + EPS_S:
+            seq, last, t = self.pending.popleft()
             if self.ctx.bench_fault_in(last, t) is not None:
                 self.excused_periods += 1
-                return
+                continue
             self.out_of_tolerance += 1
             if not self.fraction_failed and self.out_of_tolerance > self.allowance:
                 self.fraction_failed = True
-                self.violate(rec.seq, t, {
+                self.violate(seq, t, {
                     "problem": "too many command periods out of tolerance",
                     "out_of_tolerance": self.out_of_tolerance,
                     "allowed_for_the_run": self.allowance}, window_s=None)
@@ -202,11 +215,13 @@ class CommandTiming(Gate):
                      window_s=to_s - from_s)
 
     def on_period(self, rec: PeriodRecord) -> None:
+        self._judge(rec.sim_time_s)
         last = 0.0 if self.last_s is None else self.last_s  # the run starts at sim time 0
         if not self.gap_open and rec.sim_time_s - last > self.th["max_gap_s"] + EPS_S:
             self._gap(rec.seq, last, rec.sim_time_s, closed=False)
 
     def close(self, end: RunEnd) -> None:
+        self._judge(float("inf"))
         if self.last_s is not None:
             self.trailing_s = max(0.0, end.sim_time_s - self.last_s)
             if not self.gap_open and self.trailing_s > self.th["max_gap_s"] + EPS_S:

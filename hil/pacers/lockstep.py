@@ -99,20 +99,36 @@ class LockstepPacer:
                 break
 
     def settle_handshake(self) -> None:
-        """Before RUNNING: wait for the answer to the newest IDLE clock (see below).
+        """Before RUNNING: let the controller answer every IDLE clock it still holds.
 
         A controller that was slow during the IDLE handshake (starting up, or
         starved) answers a backlog of IDLE clocks; the first answer ends the
         handshake, and without this wait the rest would arrive after the
         scenario clock started, as commands at sim time 0 that depend on how
-        busy the machine was. It answers in order, so once the newest clock's
-        answer is in, every older one is too: they stay pre-run frames.
+        busy the machine was. Echo counters repeat every 16 clocks, so the
+        answer to the newest clock cannot be told from an older one's: with a
+        controller to watch, the bench drains until the controller has stayed
+        idle for ``IDLE_SAMPLES`` looks with nothing more arriving; without
+        one, it waits ``timeout_s`` for the newest clock's echo.
         """
+        port = self.loop.port
         if self.watch is None:
             self._wait(round(self.timeout_s * 1e9))
-        else:
-            self._await_echo_watched(self.watch)
-        self.loop.port.drain()
+            port.drain()
+            return
+        idle = 0
+        start = self.clock_ns()
+        slice_s = SLICE_S
+        while idle < IDLE_SAMPLES and self.loop.dut_alive():
+            if port.poll(slice_s):
+                idle = 0
+                port.drain()
+                continue
+            idle = 0 if self.watch.sample().busy else idle + 1
+            if (self.clock_ns() - start) / 1e9 > STALL_LIMIT_S:
+                raise BenchStarvedError("LOCKSTEP: the controller never settled after the "
+                                        f"IDLE handshake ({STALL_LIMIT_S:.0f} s)")
+        port.drain()
 
     # ----------------------------------------------------------------- waiting
     def _wait(self, wait_ns: int) -> bool:
