@@ -67,25 +67,31 @@ class ControllerWatch:
                     continue
         return out
 
-    def sample(self) -> Sample:
-        busy = False
-        cpu = 0
-        alive = os.path.exists(f"{self.proc}/{self.pid}/stat")
+    def _thread_files(self, name: str) -> list[str]:
+        """``/proc/<pid>/task/<tid>/<name>`` of every thread of the tree."""
+        paths: list[str] = []
         for p in self._pids():
             try:
                 tids = os.listdir(f"{self.proc}/{p}/task")
             except OSError:
                 continue
-            for tid in tids:
-                try:
-                    with open(f"{self.proc}/{p}/task/{tid}/stat") as f:
-                        fields = _stat_fields(f.read())
-                except (OSError, ValueError):
-                    continue  # the thread ended meanwhile
-                # fields[0] is state (stat field 3); utime, stime are stat fields 14, 15
-                if fields[0] in BUSY_STATES:
-                    busy = True
-                cpu += int(fields[11]) + int(fields[12])
+            paths.extend(f"{self.proc}/{p}/task/{tid}/{name}" for tid in tids)
+        return paths
+
+    def sample(self) -> Sample:
+        busy = False
+        cpu = 0
+        alive = os.path.exists(f"{self.proc}/{self.pid}/stat")
+        for path in self._thread_files("stat"):
+            try:
+                with open(path) as f:
+                    fields = _stat_fields(f.read())
+            except (OSError, ValueError):
+                continue  # the thread ended meanwhile
+            # fields[0] is state (stat field 3); utime, stime are stat fields 14, 15
+            if fields[0] in BUSY_STATES:
+                busy = True
+            cpu += int(fields[11]) + int(fields[12])
         return Sample(busy=busy, cpu_ticks=cpu, alive=alive)
 
     def run_queue_wait_ns(self) -> int:
@@ -96,15 +102,10 @@ class ControllerWatch:
         while the thread set is stable (a controller's is).
         """
         total = 0
-        for p in self._pids():
+        for path in self._thread_files("schedstat"):
             try:
-                tids = os.listdir(f"{self.proc}/{p}/task")
-            except OSError:
+                with open(path) as f:
+                    total += int(f.read().split()[1])
+            except (OSError, ValueError, IndexError):
                 continue
-            for tid in tids:
-                try:
-                    with open(f"{self.proc}/{p}/task/{tid}/schedstat") as f:
-                        total += int(f.read().split()[1])
-                except (OSError, ValueError, IndexError):
-                    continue
         return total

@@ -306,21 +306,7 @@ def lateness_plot(plant: PlantSeries, time_mode: str, th: Thresholds) -> Plot:
     if lat.size == 0:
         return Plot("lateness", title, None,
                     "The run recorded no tick timing, so there is no histogram to show.")
-    fig = new_figure(10.0, 3.0)
-    ax = fig.subplots()
-    top = max(float(np.max(lat)), th.lateness_p99_us * 1.5, 1.0)
-    bins = np.linspace(min(0.0, float(np.min(lat))), top, 120)
-    ax.hist(lat, bins=bins.tolist(), color="#1f4e79", log=True)
-    ax.set_ylim(bottom=0.8)
-    p50, p99 = (float(v) for v in np.percentile(lat, [50.0, 99.0]))
-    ax.axvline(p50, color="#70ad47", linewidth=1.0, label=f"p50 {p50:.1f} us")
-    ax.axvline(p99, color="#ed7d31", linewidth=1.0, label=f"p99 {p99:.1f} us")
-    ax.axvline(th.lateness_p99_us, color="#c00000", linewidth=1.2, linestyle="--",
-               label=f"REALTIME p99 limit {th.lateness_p99_us:g} us")
-    ax.set_xlabel("tick lateness [us]")
-    ax.set_ylabel("ticks")
-    ax.legend(loc="upper right", fontsize=7)
-    ax.grid(True, linewidth=0.3)
+    fig = _lateness_histogram(lat, th, "tick", limit_label="REALTIME p99 limit")
     applies = ("applies to this run" if time_mode == "REALTIME" else
                f"applies in REALTIME only; this run was {time_mode}, where lateness is "
                "informational")
@@ -349,6 +335,18 @@ def all_plots(plant: PlantSeries, cmd: CommandSeries, th: Thresholds, time_mode:
 
 def _frame_lateness_plot(lat: np.ndarray, th: Thresholds) -> Plot:
     """Paced runs: how late each frame went out against its due time (what is judged)."""
+    fig = _lateness_histogram(lat, th, "frame", limit_label="p99 limit")
+    over = int((lat > 1000.0).sum())
+    caption = (
+        f"How late each of the run's {lat.size} frames went out against its due time on the "
+        "DBC schedule (log count scale). Read: the bulk should sit near zero; the p99 line "
+        f"must lie left of the dashed {th.lateness_p99_us:g} us limit, and no frame may be "
+        f"more than 1 ms late (here {over}). Max: {float(np.max(lat)):.1f} us.")
+    return Plot("lateness", "Frame lateness", figure_to_inline_svg(fig, "lateness"), caption)
+
+
+def _lateness_histogram(lat: np.ndarray, th: Thresholds, what: str, *, limit_label: str) -> Any:
+    """Log-count histogram of ``lat`` (us) with its p50, its p99 and the p99 limit."""
     fig = new_figure(10.0, 3.0)
     ax = fig.subplots()
     top = max(float(np.max(lat)), th.lateness_p99_us * 1.5, 1.0)
@@ -359,15 +357,9 @@ def _frame_lateness_plot(lat: np.ndarray, th: Thresholds) -> Plot:
     ax.axvline(p50, color="#70ad47", linewidth=1.0, label=f"p50 {p50:.1f} us")
     ax.axvline(p99, color="#ed7d31", linewidth=1.0, label=f"p99 {p99:.1f} us")
     ax.axvline(th.lateness_p99_us, color="#c00000", linewidth=1.2, linestyle="--",
-               label=f"p99 limit {th.lateness_p99_us:g} us")
-    ax.set_xlabel("frame lateness [us]")
-    ax.set_ylabel("frames")
+               label=f"{limit_label} {th.lateness_p99_us:g} us")
+    ax.set_xlabel(f"{what} lateness [us]")
+    ax.set_ylabel(f"{what}s")
     ax.legend(loc="upper right", fontsize=7)
     ax.grid(True, linewidth=0.3)
-    over = int((lat > 1000.0).sum())
-    caption = (
-        f"How late each of the run's {lat.size} frames went out against its due time on the "
-        "DBC schedule (log count scale). Read: the bulk should sit near zero; the p99 line "
-        f"must lie left of the dashed {th.lateness_p99_us:g} us limit, and no frame may be "
-        f"more than 1 ms late (here {over}). Max: {float(np.max(lat)):.1f} us.")
-    return Plot("lateness", "Frame lateness", figure_to_inline_svg(fig, "lateness"), caption)
+    return fig
