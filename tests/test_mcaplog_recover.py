@@ -132,8 +132,10 @@ def test_sigkill_of_the_bench_alone_lets_the_child_finalize(tmp_path: Path) -> N
     out = tmp_path / "run.mcap"
     proc, info = start_steady_writer(out)
     time.sleep(2.2)
-    kill_ns = time.monotonic_ns()
     os.kill(proc.pid, signal.SIGKILL)  # only the bench: its log writer sees the pipe close
+    # taken after the kill: a record stamped between a stamp taken before it and the kill
+    # itself is not a loss (CI saw one 185 us after such a stamp)
+    kill_ns = time.monotonic_ns()
     proc.wait()
     try:
         wait_gone(info["child_pid"], 20.0)
