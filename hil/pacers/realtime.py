@@ -68,7 +68,6 @@ class RealtimePacer:
         self.clock_ns = clock_ns
         self.t0_ns = 0
         self.done = 0  # ticks stepped so far
-        self.overruns = 0
         self._rows = np.empty((period_ticks, row_width))
         self._iq = np.zeros(period_ticks)
         self._safe = False
@@ -80,7 +79,6 @@ class RealtimePacer:
         self._spec_rows: np.ndarray | None = None  # the last tick, stepped ahead uncommitted
         self._spec_safe = False
         self.prepare_ns = PREPARE_NS
-        self.misses = 0  # speculative last ticks a command made void
 
     # ------------------------------------------------------------- time maps
     def tick_at(self, wall_ns: int) -> int:
@@ -187,7 +185,7 @@ class RealtimePacer:
             if self._failed:
                 return
             if prepared is not None and p > 0 and not speculated:
-                self.misses += 1  # a command came in the last tick: its frames anew
+                # a command came in the last tick: its frames anew, same counters
                 prepared = loop.reprepare(prepared, self._rows[-1])
             frame_late: list[int] = []
             if prepared is not None:
@@ -228,7 +226,6 @@ class RealtimePacer:
         """The record of the period ending at ``due_ns``: its own frames (sent at its start)."""
         frame_late = self._frame_late
         overruns = sum(1 for late in frame_late if late > self.tick_ns)
-        self.overruns += overruns
         drift = self.clock_ns() - due_ns
         self.loop.finish_period(self._rows, self._safe, self._tick_late, overruns,
                                 frame_lateness_ns=frame_late, commands_late=self._commands_late,
