@@ -24,7 +24,12 @@ Prints one JSON object (and a short table on stderr):
 - ``spin_floor_us``: a fixed pure-Python task of about a tick's size (a 400-step loop,
   ~15 us): the machine's own floor; its p99 is how much the machine alone stretches a
   call of that size;
-- ``machine``: CPU model, cores, load average before and after, versions.
+- ``machine``: CPU model, cores, load average before and after, versions, and the
+  process's ``malloc`` (``jemalloc`` when preloaded, else ``glibc``);
+- ``jemalloc``: the tick, its floor and the period again in a child process with
+  jemalloc preloaded (``LD_PRELOAD``, when ``libjemalloc.so.2`` is installed; Debian's
+  ``libjemalloc2``, which ``scripts/bootstrap`` installs): XLA:CPU allocates and frees
+  a few dozen small aligned blocks per call, and glibc's ``memalign`` is slow at that.
 
 ``--label NAME`` tags the result; ``--compare A.json B.json`` prints two results
 (e.g. before and after a change, measured back to back) as one table.
@@ -49,6 +54,7 @@ os.environ.setdefault("JAX_ENABLE_X64", "1")
 import argparse
 import json
 import platform
+import subprocess
 import sys
 import time
 from dataclasses import replace
@@ -77,6 +83,19 @@ def stats_us(samples_s: list[float]) -> dict[str, float]:
             "min": float(np.min(a)), "n": int(a.size)}
 
 
+JEMALLOC_PATHS = ("/usr/lib/x86_64-linux-gnu/libjemalloc.so.2",
+                  "/usr/lib/aarch64-linux-gnu/libjemalloc.so.2", "/usr/lib/libjemalloc.so.2")
+
+
+def malloc_in_use() -> str:
+    """``jemalloc`` if this process has it mapped (preloaded), else ``glibc``."""
+    try:
+        with open("/proc/self/maps") as f:
+            return "jemalloc" if "libjemalloc" in f.read() else "glibc"
+    except OSError:
+        return "unknown"
+
+
 def machine() -> dict[str, Any]:
     model = "unknown"
     try:
@@ -90,7 +109,7 @@ def machine() -> dict[str, Any]:
     return {"cpu": model, "cores": os.cpu_count(), "load_avg": list(os.getloadavg()),
             "python": platform.python_version(), "jax": jax.__version__,
             "numpy": np.__version__, "scipy": scipy.__version__,
-            "platform": platform.platform()}
+            "platform": platform.platform(), "malloc": malloc_in_use()}
 
 
 def bench_jit_step(params: Any, ticks: int) -> dict[str, float]:
@@ -116,18 +135,41 @@ def bench_stepper(params: Any, ticks: int) -> tuple[dict[str, float], dict[str, 
         stepper.tick(*INPUTS)
         samples.append(time.perf_counter() - t0)
     # the floor: a jitted function with the same signature that does no work
-    n_state = stepper._x.shape[0]
-    n_out = len(OUTPUT_FIELDS)
-    noop = jax.jit(lambda x, u: (x + 0.0, jnp.zeros(n_out) + u[0]))
-    x = jnp.zeros(n_state)
-    jax.block_until_ready(noop(x, np.zeros(4)))
+    floor_fn, floor_args, read = _floor_program(stepper)
+    box = list(floor_args)
+    jax.block_until_ready(floor_fn(*box))
     floor = []
     for _ in range(ticks):
         t0 = time.perf_counter()
-        x, out = noop(x, np.array(INPUTS, dtype=np.float64))
-        np.asarray(out)
+        box[0] = read(floor_fn(*box))
         floor.append(time.perf_counter() - t0)
     return stats_us(samples), stats_us(floor)
+
+
+def _floor_program(stepper: Any) -> tuple[Any, tuple[Any, ...], Any]:
+    """A jitted no-op with the stepper's call signature, its arguments, and how a result is read.
+
+    A stepper that packs state and outputs into one vector (``stepper._z``: one array in
+    and out, the trip count a device scalar) gets that signature; an older one (``_x``:
+    state and output row apart, a host trip count) gets its own, so that running this
+    benchmark with another checkout's plant compares like with like.
+    """
+    n_out = len(OUTPUT_FIELDS)
+    if hasattr(stepper, "_z"):
+        z0 = jnp.zeros(stepper._z.shape[0])
+        fn = jax.jit(lambda z, u, n: z + u[0, 0])
+
+        def read(z: Any) -> Any:
+            np.asarray(z)
+            return z
+        return fn, (z0, np.array([INPUTS]), jax.device_put(np.int32(1))), read
+    x0 = jnp.zeros(stepper._x.shape[0])
+    fn_old = jax.jit(lambda x, u: (x + 0.0, jnp.zeros(n_out) + u[0]))
+
+    def read_old(res: Any) -> Any:
+        np.asarray(res[1])
+        return res[0]
+    return fn_old, (x0, np.array(INPUTS, dtype=np.float64)), read_old
 
 
 def bench_nojit(params: Any, ticks: int) -> dict[str, float]:
@@ -276,6 +318,11 @@ def compare(paths: list[str]) -> str:
         for stat in ("median", "p99"):
             lines.append(f"| {title}, {stat} (us) | "
                          + " | ".join(cell(r, key, stat) for r in results) + " |")
+    for key, title in (*ROWS[:2], ROWS[3]):
+        for stat in ("median", "p99"):
+            lines.append(f"| {title}, jemalloc, {stat} (us) | " + " | ".join(
+                cell(r["jemalloc"], key, stat) if r.get("jemalloc") else "n/a"
+                for r in results) + " |")
     for key, title in (("solve_ivp_over_tick_stepper", "solve_ivp / TickStepper (medians)"),
                        ("nojit_over_tick_stepper", "no-jit / TickStepper (medians)"),
                        ("tick_stepper_over_dispatch_floor", "TickStepper / dispatch floor")):
@@ -297,6 +344,26 @@ def compare(paths: list[str]) -> str:
     return "\n".join(lines)
 
 
+def tick_figures(params: Any, ticks: int) -> dict[str, Any]:
+    """The tick, its dispatch floor and the period (what ``--tick-only`` prints)."""
+    tick, floor = bench_stepper(params, ticks)
+    return {"malloc": malloc_in_use(), "tick_stepper_us": tick, "dispatch_floor_us": floor,
+            "period_stepper_us": bench_period(params, ticks)}
+
+
+def bench_jemalloc(ticks: int) -> dict[str, Any] | None:
+    """:func:`tick_figures` in a child process with jemalloc preloaded (None without it)."""
+    lib = next((p for p in JEMALLOC_PATHS if os.path.exists(p)), None)
+    if lib is None or malloc_in_use() == "jemalloc":
+        return None
+    env = dict(os.environ, LD_PRELOAD=lib)
+    out = subprocess.run([sys.executable, os.path.abspath(__file__), "--tick-only",
+                          "--ticks", str(ticks)], env=env, capture_output=True, text=True,
+                         check=True)
+    figures: dict[str, Any] = json.loads(out.stdout)
+    return figures
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=3000, help="ticks per jitted measurement")
@@ -309,6 +376,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sweep-s", type=float, default=60.0,
                         help="simulated seconds of each sweep variant")
     parser.add_argument("--label", default="", help="a name for this result (e.g. before)")
+    parser.add_argument("--tick-only", action="store_true",
+                        help="measure only the tick, its floor and the period; print them as JSON")
     parser.add_argument("--compare", nargs="+", metavar="JSON",
                         help="print these results as one table and exit")
     args = parser.parse_args(argv)
@@ -316,6 +385,9 @@ def main(argv: list[str] | None = None) -> int:
         print(compare(args.compare))
         return 0
     params = verify.cycle_params()
+    if args.tick_only:
+        print(json.dumps(tick_figures(params, args.ticks)))
+        return 0
     result: dict[str, Any] = {"label": args.label, "machine_before": machine()}
     result["spin_floor_us"] = bench_spin(args.ticks)
     result["jit_step_us"] = bench_jit_step(params, args.ticks)
@@ -333,6 +405,7 @@ def main(argv: list[str] | None = None) -> int:
         "tick_stepper_over_jit": stepper_med / jit_med,
         "tick_stepper_over_dispatch_floor": stepper_med / result["dispatch_floor_us"]["median"],
     }
+    result["jemalloc"] = bench_jemalloc(args.ticks)
     result["soak"] = bench_soak(args.soak_s)
     result["sweep"] = bench_sweep(args.sweep_variants, args.sweep_s)
     result["machine_after"] = {"load_avg": list(os.getloadavg())}
@@ -341,6 +414,11 @@ def main(argv: list[str] | None = None) -> int:
         r = result[key]
         print(f"{key:<20} median {r['median']:10.1f} us   p99 {r['p99']:10.1f} us",
               file=sys.stderr)
+    if result["jemalloc"]:
+        for key in ("tick_stepper_us", "period_stepper_us", "dispatch_floor_us"):
+            r = result["jemalloc"][key]
+            print(f"{key:<20} median {r['median']:10.1f} us   p99 {r['p99']:10.1f} us"
+                  "   (jemalloc)", file=sys.stderr)
     soak = result["soak"]
     print(f"offline soak         {soak['sim_s_per_wall_s']:.1f} sim s per wall s "
           f"({soak['sim_s_per_wall_s_incl_compile']:.1f} with {soak['compile_s']:.1f} s compile)",

@@ -1,14 +1,16 @@
 """The real-time face of the plant: one compiled dispatch per bench tick.
 
 :class:`TickStepper` compiles :func:`plant.step.step` once (in ``__init__``) for a
-fixed ``PlantParams`` (baked into the program as constants) and keeps the state
-on the device as one flat float64 vector between calls. Each
-:meth:`TickStepper.tick` passes the four inputs as one small array, runs one
-jitted call and makes ONE device -> host transfer of one flat float64 array whose
-column ``i`` is ``OUTPUT_FIELDS[i]``. Per-call Python work is a handful of
-attribute loads; ``benchmarks/plant_tick.py`` measures what it costs.
-:class:`PeriodStepper` runs a control period's ticks in one such call; both run
-the same compiled loop (:func:`_span`), so their ticks are bit for bit the same.
+fixed ``PlantParams`` (baked into the program as constants) and keeps, on the
+device, one flat float64 vector ``z``: the state followed by the last call's
+output row. Each :meth:`TickStepper.tick` writes the four inputs into a small
+host array it reuses, runs one jitted call ``z' = span(z, u, n)`` (the trip count
+``n`` a device scalar made once) and reads ``z'`` back as one array whose tail is
+the row, column ``i`` = ``OUTPUT_FIELDS[i]``. One array in and one out, no
+per-call conversions of Python values: ``benchmarks/plant_tick.py`` measures what
+is left. :class:`PeriodStepper` runs a control period's ticks in one such call;
+both run the same compiled loop (:func:`_span`), so their ticks are bit for bit
+the same.
 
 Errors inside jit are values (``TickOutputs.error``); this is the boundary where
 they become exceptions: a nonzero error raises :class:`hil.errors.PlantError`
@@ -27,7 +29,7 @@ import numpy as np
 from hil.errors import ConfigError, PlantError
 from plant._jax import jax, jnp
 from plant.params import PlantParams
-from plant.partition import from_vector, to_vector
+from plant.partition import N_FAST, N_SLOW, from_vector, to_vector
 from plant.state import STORED_TERMS, PlantState
 from plant.step import (
     ERROR_BAD_INPUT,
@@ -64,28 +66,52 @@ def _flat_tick(params: PlantParams, x: Any, u: Any) -> tuple[Any, Any]:
     return jnp.concatenate([xf1, xs1, jnp.stack([s_end.time_s, *stored])]), jnp.stack(out)
 
 
-def _span(params: PlantParams) -> Any:
-    """The compiled program both steppers call: ``n`` ticks, tick ``j`` under ``u[j]``.
+N_STATE = N_FAST + N_SLOW + 1 + len(STORED_TERMS)
+"""Length of the flat state vector (:func:`plant.partition.to_vector`: fast, slow, time, stored)."""
 
-    ``(x, u, n) -> (x, rows)``: ``u`` has one row of the four inputs per tick, ``rows``
-    one row of outputs per tick. The ticks run in a ``lax.fori_loop`` whose trip count
-    ``n`` is an argument, so XLA:CPU compiles the whole span, outputs included, as one
-    function (``plant/_jax.py``), and :class:`TickStepper` (``n`` = 1) and
-    :class:`PeriodStepper` (``n`` = the period's ticks) run the very same loop body:
-    their ticks are bit for bit the same (a trip count XLA could see would let it
-    inline a one-tick loop and round differently around it).
+N_OUTPUTS = len(OUTPUT_FIELDS)
+
+
+def _span(params: PlantParams, ticks: int) -> Any:
+    """The compiled program both steppers call: up to ``ticks`` ticks, tick ``j`` under ``u[j]``.
+
+    ``(z, u, n) -> z'``, with ``z = [state | rows]`` one flat float64 vector: the state
+    (``N_STATE`` values, :func:`plant.partition.to_vector`'s layout) then ``ticks`` rows of
+    outputs. Each call runs ``n`` ticks from ``z``'s state and returns the new state and
+    their rows in a new ``z``. One array in and one out is what a call costs least with:
+    every further argument or result is a buffer XLA and JAX allocate, wrap and free per
+    call (``plant/README.md``, "Where a tick's time went"). The ticks run in a
+    ``lax.fori_loop`` whose trip count ``n`` is an argument, so XLA:CPU compiles the whole
+    span, outputs included, as one function (``plant/_jax.py``), and :class:`TickStepper`
+    (``ticks`` = 1) and :class:`PeriodStepper` run the very same loop body: their ticks are
+    bit for bit the same (a trip count XLA could see would let it inline a one-tick loop
+    and round differently around it).
     """
-    def span(x: Any, u: Any, n: Any) -> tuple[Any, Any]:
-        rows0 = jnp.zeros((u.shape[0], len(OUTPUT_FIELDS)), dtype=jnp.float64)
+    def span(z: Any, u: Any, n: Any) -> Any:
+        rows0 = jnp.zeros((ticks, N_OUTPUTS), dtype=jnp.float64)
 
         def tick(j: Any, carry: tuple[Any, Any]) -> tuple[Any, Any]:
             xc, rows = carry
             xn, out = _flat_tick(params, xc, u[j])
             return xn, rows.at[j].set(out)
 
-        return jax.lax.fori_loop(0, n, tick, (x, rows0))
+        x, rows = jax.lax.fori_loop(0, n, tick, (z[:N_STATE], rows0))
+        return jnp.concatenate([x, rows.ravel()])
 
     return jax.jit(span)
+
+
+def _packed(state: PlantState, ticks: int) -> Any:
+    """``state`` as the span's ``z`` (rows zero), on the device."""
+    x = to_vector(state)
+    if x.dtype != jnp.float64:
+        raise ConfigError(f"plant state dtype {x.dtype} is not float64")
+    return jax.device_put(jnp.concatenate([x, jnp.zeros(ticks * N_OUTPUTS, jnp.float64)]))
+
+
+def _trip_counts(ticks: int) -> list[Any]:
+    """Device scalars 0..ticks: a trip count already on the device is not converted per call."""
+    return [jax.device_put(np.int32(k)) for k in range(ticks + 1)]
 
 
 class TickStepper:
@@ -103,19 +129,17 @@ class TickStepper:
         if not (isinstance(substeps, int) and substeps >= 1):
             raise ConfigError(f"TickStepper: substeps = {substeps!r} must be an integer >= 1")
         self.params = replace(params, tick_s=float(tick_s), substeps=int(substeps))
-        x0 = to_vector(state0)
-        if x0.dtype != jnp.float64:
-            raise ConfigError(f"TickStepper: state dtype {x0.dtype} is not float64")
-        self._fn = _span(self.params)
-        self._one = np.int32(1)
-        self._x = jax.device_put(x0)
+        self._z = _packed(state0, 1)
+        self._fn = _span(self.params, 1)
+        self._one = _trip_counts(1)[1]
+        self._u = np.zeros((1, 4))
         self.index: dict[str, int] = {name: i for i, name in enumerate(OUTPUT_FIELDS)}
-        self._error_col = self.index["error"]
+        self._error_col = N_STATE + self.index["error"]
         self.ticks = 0
-        warm_x, warm_out = self._fn(self._x, np.array([[0.0, 298.15, 0.0, 0.0]]), self._one)
-        jax.block_until_ready((warm_x, warm_out))
+        self._u[0, 1] = 298.15
+        jax.block_until_ready(self._fn(self._z, self._u, self._one))
         log.debug("TickStepper compiled: tick %.6f s, %d substeps, %d outputs",
-                  tick_s, substeps, len(OUTPUT_FIELDS))
+                  tick_s, substeps, N_OUTPUTS)
 
     def tick(self, iq_request_a: float, ambient_temp_k: float, wind_mps: float,
              target_speed_mps: float) -> np.ndarray:
@@ -124,31 +148,35 @@ class TickStepper:
         Raises :class:`hil.errors.PlantError` when the step reports an error value; the
         state is then left as it was before the call.
         """
-        x, out = self._fn(self._x, np.array(
-            ((iq_request_a, ambient_temp_k, wind_mps, target_speed_mps),), dtype=np.float64),
-            self._one)
-        host = np.asarray(out)[0]
+        u = self._u  # filled in place: the call reads it synchronously (no async dispatch)
+        u[0, 0] = iq_request_a
+        u[0, 1] = ambient_temp_k
+        u[0, 2] = wind_mps
+        u[0, 3] = target_speed_mps
+        z = self._fn(self._z, u, self._one)
+        host = np.asarray(z)
         if host[self._error_col] != 0.0:
-            self._raise(host, (iq_request_a, ambient_temp_k, wind_mps, target_speed_mps))
-        self._x = x
+            self._raise(host[N_STATE:], (iq_request_a, ambient_temp_k, wind_mps,
+                                         target_speed_mps))
+        self._z = z
         self.ticks += 1
-        return host
+        return host[N_STATE:]
 
-    def _raise(self, host: np.ndarray, inputs: tuple[float, float, float, float]) -> None:
-        err = host[self._error_col]
+    def _raise(self, row: np.ndarray, inputs: tuple[float, float, float, float]) -> None:
+        err = row[self.index["error"]]
         names = ", ".join(describe_error(err)) or f"error {err}"
         exc = PlantError(
             f"plant step failed at t = {self.time_s:.6f} s (tick {self.ticks}): {names}; "
             f"inputs iq_request_a={inputs[0]!r}, ambient_temp_k={inputs[1]!r}, "
             f"wind_mps={inputs[2]!r}, target_speed_mps={inputs[3]!r}; state kept")
-        exc.outputs = host  # type: ignore[attr-defined]
+        exc.outputs = row  # type: ignore[attr-defined]
         exc.error_bits = int(err)  # type: ignore[attr-defined]
         raise exc
 
     @property
     def state(self) -> PlantState:
         """The current state as a :class:`plant.state.PlantState` (device arrays)."""
-        return from_vector(self._x)[2]
+        return from_vector(self._z[:N_STATE])[2]
 
     @property
     def time_s(self) -> float:
@@ -157,12 +185,16 @@ class TickStepper:
 
     def reset(self, state: PlantState) -> None:
         """Replace the current state (same structure as ``state0``); no recompilation."""
-        x = to_vector(state)
-        if x.shape != self._x.shape:
-            raise ConfigError(
-                f"TickStepper.reset: state has {x.shape[0]} values, expected {self._x.shape[0]}")
-        self._x = jax.device_put(x)
+        self._z = _checked_reset("TickStepper", state, 1)
         self.ticks = 0
+
+
+def _checked_reset(owner: str, state: PlantState, ticks: int) -> Any:
+    """``state`` packed for a stepper of ``ticks`` rows, refused if it is not a plant state."""
+    n = int(to_vector(state).shape[0])
+    if n != N_STATE:
+        raise ConfigError(f"{owner}.reset: state has {n} values, expected {N_STATE}")
+    return _packed(state, ticks)
 
 
 class PeriodStepper:
@@ -183,15 +215,15 @@ class PeriodStepper:
             raise ConfigError(f"PeriodStepper: tick_s = {tick_s!r} must be a positive number")
         self.params = replace(params, tick_s=float(tick_s), substeps=int(substeps))
         self.ticks = ticks
-        self._fn = _span(self.params)
-        self._n = np.int32(ticks)
-        self._x = jax.device_put(to_vector(state0))
+        self._fn = _span(self.params, ticks)
+        self._n = _trip_counts(ticks)
+        self._z = _packed(state0, ticks)
         self._u = np.zeros((ticks, 4))
         self._u[:, 1] = 298.15
         self._pending: Any = None
         self.index: dict[str, int] = {name: i for i, name in enumerate(OUTPUT_FIELDS)}
         self._error_col = self.index["error"]
-        jax.block_until_ready(self._fn(self._x, self._u, self._n))
+        jax.block_until_ready(self._fn(self._z, self._u, self._n[ticks]))
 
     def period(self, iq_request_a: np.ndarray, ambient_temp_k: float, wind_mps: float,
                target_speed_mps: float) -> np.ndarray:
@@ -217,20 +249,20 @@ class PeriodStepper:
         self._pending = None
         if not 1 <= n <= self.ticks:
             raise ConfigError(f"PeriodStepper.advance: n = {n} is not in 1..{self.ticks}")
-        u = self._u
+        u = self._u  # filled in place: the call reads it synchronously (no async dispatch)
         u[:n, 0] = iq_request_a[:n]
         u[:, 1] = ambient_temp_k
         u[:, 2] = wind_mps
         u[:, 3] = target_speed_mps
-        x, out = self._fn(self._x, u, self._n if n == self.ticks else np.int32(n))
-        rows = np.asarray(out)[:n]
+        z = self._fn(self._z, u, self._n[n])
+        rows = np.asarray(z)[N_STATE:].reshape(self.ticks, N_OUTPUTS)[:n]
         bad = np.flatnonzero(rows[:, self._error_col])
         if len(bad):
             err = rows[bad[0], self._error_col]
             names = ", ".join(describe_error(err)) or f"error {err}"
             exc = PlantError(
                 f"plant step failed in tick {bad[0]} of a span starting at "
-                f"t = {float(from_vector(self._x)[2].time_s):.6f} s: {names}; "
+                f"t = {float(from_vector(self._z[:N_STATE])[2].time_s):.6f} s: {names}; "
                 f"iq_request_a={[float(v) for v in iq_request_a[:n]]!r}, "
                 f"ambient_temp_k={ambient_temp_k!r}, wind_mps={wind_mps!r}, "
                 f"target_speed_mps={target_speed_mps!r}; state kept")
@@ -238,22 +270,18 @@ class PeriodStepper:
             exc.error_bits = int(err)  # type: ignore[attr-defined]
             raise exc
         if commit:
-            self._x = x
+            self._z = z
         else:
-            self._pending = x
+            self._pending = z
         return rows
 
     def commit(self) -> None:
         """Adopt the state of the last ``advance(..., commit=False)``."""
         if self._pending is None:
             raise ConfigError("PeriodStepper.commit: no uncommitted advance to adopt")
-        self._x, self._pending = self._pending, None
+        self._z, self._pending = self._pending, None
 
     def reset(self, state: PlantState) -> None:
         """Replace the current state; no recompilation."""
         self._pending = None
-        x = to_vector(state)
-        if x.shape != self._x.shape:
-            raise ConfigError(
-                f"PeriodStepper.reset: state has {x.shape[0]} values, expected {self._x.shape[0]}")
-        self._x = jax.device_put(x)
+        self._z = _checked_reset("PeriodStepper", state, self.ticks)

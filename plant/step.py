@@ -156,23 +156,34 @@ def _first(seen: _Seen, now: Any, here: _Seen) -> _Seen:
     return _Seen(*(jnp.where(take, new, old) for new, old in zip(here, seen, strict=True)))
 
 
-def _crossing(rhs: Any, at: _Seen, t_start: Any, h: Any, threshold: Any) -> tuple[Any, Any]:
-    """Exact time and speed of a crossing stored in ``at`` (NaN, NaN when there was none).
+def _crossings(rhs: Any, up_at: _Seen, down_at: _Seen, t_start: Any, h: Any,
+               threshold: Any) -> tuple[Any, Any, Any, Any]:
+    """Exact time and speed of the crossings stored in ``up_at`` and ``down_at``.
 
-    Localized once per tick, after the substep loop, from the substep it happened in:
-    the same computation as inside that substep, so a tick without a crossing pays
-    nothing for it (a ``lax.cond``), and a batched (vmapped) run localizes once per
-    tick instead of once per substep.
+    ``(up_time_s, up_speed_mps, down_time_s, down_speed_mps)``, NaN for a direction without
+    a crossing. Localized once per tick, after the substep loop, from the substep each
+    happened in: the same computation as inside that substep. One ``lax.cond`` for both
+    directions, so a tick without a crossing pays nothing for it, and a batched (vmapped)
+    run localizes once per tick instead of once per substep. (One conditional rather than
+    one per direction: each is a region of its own in the compiled program, with constants
+    XLA:CPU hands to every call as buffers; ``plant/README.md``.)
     """
-    def f(xf: Any) -> tuple[Any, None]:
-        return rhs(xf, at.xs0)[0], None
-
     nan = jnp.asarray(jnp.nan)
-    theta, speed = jax.lax.cond(
-        at.seen,
-        lambda: localize(f, at.xf0, at.kf1, at.xf1, h, threshold, _speed_of),
-        lambda: (nan, nan))
-    return t_start + (at.k + theta) * h, speed
+
+    def localized(at: _Seen) -> tuple[Any, Any]:
+        def f(xf: Any) -> tuple[Any, None]:
+            return rhs(xf, at.xs0)[0], None
+
+        theta, speed = localize(f, at.xf0, at.kf1, at.xf1, h, threshold, _speed_of)
+        return jnp.where(at.seen, theta, nan), jnp.where(at.seen, speed, nan)
+
+    def both() -> tuple[Any, Any, Any, Any]:
+        return (*localized(up_at), *localized(down_at))
+
+    up_theta, up_speed, down_theta, down_speed = jax.lax.cond(
+        up_at.seen | down_at.seen, both, lambda: (nan, nan, nan, nan))
+    return (t_start + (up_at.k + up_theta) * h, up_speed,
+            t_start + (down_at.k + down_theta) * h, down_speed)
 
 
 def sanitize(params: PlantParams, inputs: TickInputs) -> tuple[Drive, Any]:
@@ -244,8 +255,8 @@ def advance(
               jnp.asarray(False))
     (_, xf_end, xs_end, iq_peak, up_at, down_at, infeasible_any), _ = jax.lax.scan(
         substep, carry0, None, length=params.substeps)
-    up_time_s, up_speed_mps = _crossing(rhs, up_at, t_start, h, threshold)
-    down_time_s, down_speed_mps = _crossing(rhs, down_at, t_start, h, threshold)
+    up_time_s, up_speed_mps, down_time_s, down_speed_mps = _crossings(
+        rhs, up_at, down_at, t_start, h, threshold)
     acc = _Crossings(up=up_at.seen, up_time_s=up_time_s, up_speed_mps=up_speed_mps,
                      down=down_at.seen, down_time_s=down_time_s, down_speed_mps=down_speed_mps,
                      iq_peak_abs_a=iq_peak, infeasible=infeasible_any)
