@@ -46,6 +46,7 @@ from hil.e2e import (
 )
 from hil.errors import CodecError, DbcError
 from hil.fastpack import FastMessage, compile_message
+from hil.resources import default_dbc_path
 
 log = logging.getLogger(__name__)
 
@@ -54,9 +55,6 @@ DATA_ID_ATTRIBUTE = "E2EDataId"
 MAX_STANDARD_ID = 0x7FF
 
 
-def default_dbc_path() -> Path:
-    """``<repo>/dbc/ebike.dbc``, found relative to the installed (editable) ``hil`` package."""
-    return Path(__file__).resolve().parent.parent / "dbc" / "ebike.dbc"
 
 
 class FrameError(enum.Enum):

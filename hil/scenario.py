@@ -50,8 +50,8 @@ from typing import Any
 
 from hil.errors import ScenarioError
 from hil.records import Injection
+from hil.resources import scenario_dir
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 TIME_MODES = ("realtime", "scaled", "lockstep")
 DROPPABLE_MESSAGES = ("BENCH_Wheel", "BENCH_Pedal", "BENCH_Motor", "BENCH_Battery")
 C_TO_K = 273.15
@@ -101,7 +101,7 @@ def resolve(name_or_path: str) -> Path:
         if not candidate.is_file():
             raise ScenarioError(str(candidate), "file", "no such scenario file")
         return candidate
-    shipped = SCENARIO_DIR / f"{name_or_path}.toml"
+    shipped = scenario_dir() / f"{name_or_path}.toml"
     if shipped.is_file():
         return shipped
     names = ", ".join(shipped_names()) or "(none)"
@@ -109,7 +109,7 @@ def resolve(name_or_path: str) -> Path:
 
 
 def shipped_names() -> list[str]:
-    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+    return sorted(p.stem for p in scenario_dir().glob("*.toml"))
 
 
 class _Table:
