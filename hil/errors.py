@@ -8,6 +8,8 @@ and which measured value was involved. Library code always chains the cause:
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class HilError(Exception):
     """Root of every error the bench raises on purpose."""
@@ -47,7 +49,16 @@ class ControllerError(HilError):
 
 
 class PlantError(HilError):
-    """The plant twin reported an error value from inside jit (NaN state, bad input)."""
+    """The plant twin reported an error value from inside jit (NaN state, bad input).
+
+    ``outputs``: the failing tick's output row, when a tick failed (else None);
+    ``error_bits``: its error value (``plant.realtime.describe_error``), else 0.
+    """
+
+    def __init__(self, message: str, outputs: Any = None, error_bits: int = 0) -> None:
+        super().__init__(message)
+        self.outputs = outputs
+        self.error_bits = error_bits
 
 
 class McapError(HilError):

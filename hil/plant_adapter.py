@@ -1,7 +1,12 @@
 """Scenario -> plant twin: the parameters, initial state and compiled step the bench runs.
 
-The only module of ``hil`` that imports ``plant`` (and so JAX); the executive
-sees the plant through the protocols of :mod:`hil.pacers.base` alone.
+The only module of ``hil`` that imports ``plant`` (and so JAX), and the one bridge
+between them: the executive sees the plant through the protocols of
+:mod:`hil.pacers.base` alone, the energy gate reaches the audit through
+:func:`audit_table`, and the twin's own errors (``plant/errors.py``) become the bench's
+here: a :class:`plant.errors.TwinConfigError` a :class:`hil.errors.ConfigError`, a
+:class:`plant.errors.TwinStepError` a :class:`hil.errors.PlantError` (with the failing
+row and error bits), a :class:`plant.errors.TwinAuditError` a ``PlantError`` too.
 
 Every time mode runs :class:`plant.realtime.PeriodStepper`: the plant's step
 looped over up to one control period's ticks in one dispatch, with a current
@@ -21,12 +26,20 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
-from hil.executive import Stepper
+from hil.errors import ConfigError, PlantError
 from hil.scenario import Scenario
+
+if TYPE_CHECKING:
+    from plant.realtime import PeriodStepper
+
+T = TypeVar("T")
 
 log = logging.getLogger(__name__)
 
@@ -48,8 +61,65 @@ def _enable_compilation_cache() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
+@contextmanager
+def _bench_errors() -> Iterator[None]:
+    """The twin's errors raised inside as the bench's (the one place that translates)."""
+    from plant.errors import TwinAuditError, TwinConfigError, TwinStepError
+
+    try:
+        yield
+    except TwinConfigError as exc:
+        raise ConfigError(str(exc)) from exc
+    except TwinStepError as exc:
+        raise PlantError(str(exc), outputs=exc.outputs, error_bits=exc.error_bits) from exc
+    except TwinAuditError as exc:
+        raise PlantError(str(exc)) from exc
+
+
+def _translated(call: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    with _bench_errors():
+        return call(*args, **kwargs)
+
+
+class BenchStepper:
+    """A :class:`plant.realtime.PeriodStepper` whose errors are the bench's.
+
+    What the executive calls (``hil.pacers.base.SpanStepper``): the same methods, each
+    one call through; a plant error comes out as :class:`hil.errors.PlantError` or
+    :class:`hil.errors.ConfigError`.
+    """
+
+    def __init__(self, stepper: PeriodStepper) -> None:
+        self._stepper = stepper
+        self.index: dict[str, int] = stepper.index
+        self.ticks = stepper.ticks
+
+    def period(self, iq_request_a: np.ndarray, ambient_temp_k: float, wind_mps: float,
+               target_speed_mps: float) -> np.ndarray:
+        return _translated(self._stepper.period, iq_request_a, ambient_temp_k, wind_mps,
+                           target_speed_mps)
+
+    def advance(self, iq_request_a: np.ndarray, n: int, ambient_temp_k: float, wind_mps: float,
+                target_speed_mps: float, *, commit: bool = True) -> np.ndarray:
+        return _translated(self._stepper.advance, iq_request_a, n, ambient_temp_k, wind_mps,
+                           target_speed_mps, commit=commit)
+
+    def commit(self) -> None:
+        _translated(self._stepper.commit)
+
+    def reset(self, state: Any) -> None:
+        _translated(self._stepper.reset, state)
+
+
+def audit_table(energy_j: Mapping[str, float]) -> dict[str, Any]:
+    """The twin's energy audit of these accumulators (``plant.audit.audit_table``)."""
+    from plant.audit import audit_table as twin_audit_table
+
+    return _translated(twin_audit_table, energy_j)
+
+
 def build_stepper(sc: Scenario, time_mode: str = "LOCKSTEP", period_ticks: int = 10
-                  ) -> tuple[Stepper, np.ndarray]:
+                  ) -> tuple[BenchStepper, np.ndarray]:
     """Compile the plant for this scenario; returns the stepper and the t=0 output row.
 
     The output row is what the bench sends during the IDLE handshake, before
@@ -57,6 +127,11 @@ def build_stepper(sc: Scenario, time_mode: str = "LOCKSTEP", period_ticks: int =
     the initial state, then put back to that initial state.
     """
     _enable_compilation_cache()
+    with _bench_errors():
+        return _build(sc, period_ticks)
+
+
+def _build(sc: Scenario, period_ticks: int) -> tuple[BenchStepper, np.ndarray]:
     from plant.params import default_params
     from plant.realtime import PeriodStepper
     from plant.route import Route
@@ -78,4 +153,4 @@ def build_stepper(sc: Scenario, time_mode: str = "LOCKSTEP", period_ticks: int =
     row0 = np.array(stepper.period(np.zeros(period_ticks), sc.ambient_temp_k, sc.wind_mps,
                                    target_mps)[0], copy=True)
     stepper.reset(state0)
-    return stepper, row0
+    return BenchStepper(stepper), row0

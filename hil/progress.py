@@ -12,8 +12,8 @@ from __future__ import annotations
 from typing import TextIO
 
 from hil.executive import Snapshot
+from hil.units import ZERO_C_K
 
-C_TO_K = 273.15
 _SHORT = {"PASS": "ok", "FAIL": "FAIL", "PENDING": "..", "NOT_EXERCISED": "-",
           "INCONCLUSIVE": "?"}
 
@@ -26,9 +26,9 @@ def format_line(s: Snapshot, *, with_gates: bool = True) -> str:
         f"v={s.speed_kmh:5.1f}km/h",
         f"tq={s.motor_torque_nm:5.1f}Nm",
         f"iq={s.iq_ref_a:5.1f}A" + ("(safe)" if s.safe_state else ""),
-        f"Tw={s.winding_temp_k - C_TO_K:5.1f}C",
-        f"Tc={s.case_temp_k - C_TO_K:5.1f}C",
-        f"Tb={s.pack_temp_k - C_TO_K:4.1f}C",
+        f"Tw={s.winding_temp_k - ZERO_C_K:5.1f}C",
+        f"Tc={s.case_temp_k - ZERO_C_K:5.1f}C",
+        f"Tb={s.pack_temp_k - ZERO_C_K:4.1f}C",
         f"SOC={s.soc_pct:5.1f}%",
         f"rx={s.counters.frames_rx} tx={s.counters.frames_tx}",
     ]

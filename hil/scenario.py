@@ -51,10 +51,10 @@ from typing import Any
 from hil.errors import ScenarioError
 from hil.records import Injection
 from hil.resources import scenario_dir
+from hil.units import ZERO_C_K
 
 TIME_MODES = ("realtime", "scaled", "lockstep")
 DROPPABLE_MESSAGES = ("BENCH_Wheel", "BENCH_Pedal", "BENCH_Motor", "BENCH_Battery")
-C_TO_K = 273.15
 
 
 @dataclass(frozen=True)
@@ -283,8 +283,8 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
         name=name, path=path, sha256=hashlib.sha256(raw_bytes).hexdigest(), text=text,
         description=description, duration_s=duration_s, time_mode=time_mode,
         time_scale=time_scale, route_position_m=position_m, route_grade=grade, rider=rider,
-        ambient_temp_k=ambient_c + C_TO_K, wind_mps=wind_mps, initial_soc_pct=soc_pct,
-        initial_battery_temp_k=battery_c + C_TO_K, initial_winding_temp_k=winding_c + C_TO_K,
-        initial_case_temp_k=case_c + C_TO_K, initial_speed_kmh=speed_kmh,
+        ambient_temp_k=ambient_c + ZERO_C_K, wind_mps=wind_mps, initial_soc_pct=soc_pct,
+        initial_battery_temp_k=battery_c + ZERO_C_K, initial_winding_temp_k=winding_c + ZERO_C_K,
+        initial_case_temp_k=case_c + ZERO_C_K, initial_speed_kmh=speed_kmh,
         required_gates=tuple(req), thresholds=thresholds, dropouts=tuple(dropouts),
     )

@@ -22,13 +22,13 @@ import numpy as np
 
 from hil.codec import Codec
 from hil.errors import DbcError
+from hil.units import ZERO_C_K
 
 CLOCK_MESSAGE = "BENCH_Clock"
 COMMAND_MESSAGE = "MCU_Command"
 STATUS_MESSAGE = "MCU_Status"
 RUN_STATE = {"IDLE": 0, "RUNNING": 1, "PAUSED": 2, "STOPPED": 3}
 TIME_MODE_CODE = {"REALTIME": 0, "SCALED": 1, "LOCKSTEP": 2}
-C_TO_K = 273.15
 
 # plant output column -> (message, signal, offset to add before sending)
 _SENSOR_MAP: tuple[tuple[str, str, str, float], ...] = (
@@ -37,11 +37,11 @@ _SENSOR_MAP: tuple[tuple[str, str, str, float], ...] = (
     ("BENCH_Pedal", "Cadence", "cadence_rpm", 0.0),
     ("BENCH_Motor", "MotorSpeed", "motor_speed_rpm", 0.0),
     ("BENCH_Motor", "IqMeasured", "iq_a", 0.0),
-    ("BENCH_Motor", "MotorCaseTemp", "case_temp_k", -C_TO_K),
+    ("BENCH_Motor", "MotorCaseTemp", "case_temp_k", -ZERO_C_K),
     ("BENCH_Battery", "PackVoltage", "pack_voltage_v", 0.0),
     ("BENCH_Battery", "PackCurrent", "pack_current_a", 0.0),
     ("BENCH_Battery", "SOC", "soc_pct", 0.0),
-    ("BENCH_Battery", "PackTemp", "pack_temp_k", -C_TO_K),
+    ("BENCH_Battery", "PackTemp", "pack_temp_k", -ZERO_C_K),
 )
 
 

@@ -31,7 +31,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from hil.errors import PlantError
+from plant.errors import TwinAuditError
 
 IN_TERMS: tuple[str, ...] = ("human", "tow", "battery_terminal")
 OUT_TERMS: tuple[str, ...] = (
@@ -57,7 +57,7 @@ def audit_table(energy_j: Mapping[str, float]) -> dict[str, Any]:
     Returns ``{"<term>_j": value for every term}`` plus ``energy_in_j``,
     ``energy_out_j``, ``stored_change_j``, ``residual_j``, ``closure_error_pct``,
     ``grade_vs_potential_j`` and ``terms`` ({"in": [...], "out": [...],
-    "stored": [...], "reported": [...]}). Raises :class:`hil.errors.PlantError`
+    "stored": [...], "reported": [...]}). Raises :class:`plant.errors.TwinAuditError`
     naming the missing or non-finite terms.
     """
     values: dict[str, float] = {}
@@ -65,10 +65,10 @@ def audit_table(energy_j: Mapping[str, float]) -> dict[str, Any]:
         values[_bare(key)] = float(value)
     missing = [t for t in ALL_TERMS if t not in values]
     if missing:
-        raise PlantError(f"energy audit: missing terms {missing} (have {sorted(values)})")
+        raise TwinAuditError(f"energy audit: missing terms {missing} (have {sorted(values)})")
     bad = [t for t in ALL_TERMS if not math.isfinite(values[t])]
     if bad:
-        raise PlantError(f"energy audit: non-finite terms {[(t, values[t]) for t in bad]}")
+        raise TwinAuditError(f"energy audit: non-finite terms {[(t, values[t]) for t in bad]}")
     energy_in = sum(values[t] for t in IN_TERMS)
     energy_out = sum(values[t] for t in OUT_TERMS)
     stored = sum(values[t] for t in STORED_TERMS)

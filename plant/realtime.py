@@ -13,7 +13,7 @@ both run the same compiled loop (:func:`_span`), so their ticks are bit for bit
 the same.
 
 Errors inside jit are values (``TickOutputs.error``); this is the boundary where
-they become exceptions: a nonzero error raises :class:`hil.errors.PlantError`
+they become exceptions: a nonzero error raises :class:`plant.errors.TwinStepError`
 and the stepper keeps the last good state (nothing is lost).
 """
 
@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from hil.errors import ConfigError, PlantError
 from plant._jax import jax, jnp
+from plant.errors import TwinConfigError, TwinStepError
 from plant.params import PlantParams
 from plant.partition import N_FAST, N_SLOW, from_vector, to_vector
 from plant.state import STORED_TERMS, PlantState
@@ -105,7 +105,7 @@ def _packed(state: PlantState, ticks: int) -> Any:
     """``state`` as the span's ``z`` (rows zero), on the device."""
     x = to_vector(state)
     if x.dtype != jnp.float64:
-        raise ConfigError(f"plant state dtype {x.dtype} is not float64")
+        raise TwinConfigError(f"plant state dtype {x.dtype} is not float64")
     return jax.device_put(jnp.concatenate([x, jnp.zeros(ticks * N_OUTPUTS, jnp.float64)]))
 
 
@@ -125,9 +125,9 @@ class TickStepper:
     def __init__(self, params: PlantParams, state0: PlantState, tick_s: float = 1e-3,
                  substeps: int = 10) -> None:
         if not (isinstance(tick_s, int | float) and math.isfinite(tick_s) and tick_s > 0.0):
-            raise ConfigError(f"TickStepper: tick_s = {tick_s!r} must be a positive number")
+            raise TwinConfigError(f"TickStepper: tick_s = {tick_s!r} must be a positive number")
         if not (isinstance(substeps, int) and substeps >= 1):
-            raise ConfigError(f"TickStepper: substeps = {substeps!r} must be an integer >= 1")
+            raise TwinConfigError(f"TickStepper: substeps = {substeps!r} must be an integer >= 1")
         self.params = replace(params, tick_s=float(tick_s), substeps=int(substeps))
         self._z = _packed(state0, 1)
         self._fn = _span(self.params, 1)
@@ -145,7 +145,7 @@ class TickStepper:
              target_speed_mps: float) -> np.ndarray:
         """Advance one tick; return the outputs as a float64 array (column i = OUTPUT_FIELDS[i]).
 
-        Raises :class:`hil.errors.PlantError` when the step reports an error value; the
+        Raises :class:`plant.errors.TwinStepError` when the step reports an error value; the
         state is then left as it was before the call.
         """
         u = self._u  # filled in place: the call reads it synchronously (no async dispatch)
@@ -165,13 +165,11 @@ class TickStepper:
     def _raise(self, row: np.ndarray, inputs: tuple[float, float, float, float]) -> None:
         err = row[self.index["error"]]
         names = ", ".join(describe_error(err)) or f"error {err}"
-        exc = PlantError(
+        raise TwinStepError(
             f"plant step failed at t = {self.time_s:.6f} s (tick {self.ticks}): {names}; "
             f"inputs iq_request_a={inputs[0]!r}, ambient_temp_k={inputs[1]!r}, "
-            f"wind_mps={inputs[2]!r}, target_speed_mps={inputs[3]!r}; state kept")
-        exc.outputs = row  # type: ignore[attr-defined]
-        exc.error_bits = int(err)  # type: ignore[attr-defined]
-        raise exc
+            f"wind_mps={inputs[2]!r}, target_speed_mps={inputs[3]!r}; state kept",
+            outputs=row, error_bits=int(err))
 
     @property
     def state(self) -> PlantState:
@@ -193,7 +191,7 @@ def _checked_reset(owner: str, state: PlantState, ticks: int) -> Any:
     """``state`` packed for a stepper of ``ticks`` rows, refused if it is not a plant state."""
     n = int(to_vector(state).shape[0])
     if n != N_STATE:
-        raise ConfigError(f"{owner}.reset: state has {n} values, expected {N_STATE}")
+        raise TwinConfigError(f"{owner}.reset: state has {n} values, expected {N_STATE}")
     return _packed(state, ticks)
 
 
@@ -210,9 +208,9 @@ class PeriodStepper:
     def __init__(self, params: PlantParams, state0: PlantState, ticks: int = 10,
                  tick_s: float = 1e-3, substeps: int = 10) -> None:
         if not (isinstance(ticks, int) and ticks >= 1):
-            raise ConfigError(f"PeriodStepper: ticks = {ticks!r} must be an integer >= 1")
+            raise TwinConfigError(f"PeriodStepper: ticks = {ticks!r} must be an integer >= 1")
         if not (isinstance(tick_s, int | float) and math.isfinite(tick_s) and tick_s > 0.0):
-            raise ConfigError(f"PeriodStepper: tick_s = {tick_s!r} must be a positive number")
+            raise TwinConfigError(f"PeriodStepper: tick_s = {tick_s!r} must be a positive number")
         self.params = replace(params, tick_s=float(tick_s), substeps=int(substeps))
         self.ticks = ticks
         self._fn = _span(self.params, ticks)
@@ -229,7 +227,7 @@ class PeriodStepper:
                target_speed_mps: float) -> np.ndarray:
         """Advance ``ticks`` ticks (tick j with ``iq_request_a[j]``); row j is tick j's outputs.
 
-        Raises :class:`hil.errors.PlantError` if any tick reports an error value; the
+        Raises :class:`plant.errors.TwinStepError` if any tick reports an error value; the
         state is then left as it was before the call.
         """
         return self.advance(iq_request_a, self.ticks, ambient_temp_k, wind_mps,
@@ -248,7 +246,7 @@ class PeriodStepper:
         """
         self._pending = None
         if not 1 <= n <= self.ticks:
-            raise ConfigError(f"PeriodStepper.advance: n = {n} is not in 1..{self.ticks}")
+            raise TwinConfigError(f"PeriodStepper.advance: n = {n} is not in 1..{self.ticks}")
         u = self._u  # filled in place: the call reads it synchronously (no async dispatch)
         u[:n, 0] = iq_request_a[:n]
         u[:, 1] = ambient_temp_k
@@ -260,15 +258,13 @@ class PeriodStepper:
         if len(bad):
             err = rows[bad[0], self._error_col]
             names = ", ".join(describe_error(err)) or f"error {err}"
-            exc = PlantError(
+            raise TwinStepError(
                 f"plant step failed in tick {bad[0]} of a span starting at "
                 f"t = {float(from_vector(self._z[:N_STATE])[2].time_s):.6f} s: {names}; "
                 f"iq_request_a={[float(v) for v in iq_request_a[:n]]!r}, "
                 f"ambient_temp_k={ambient_temp_k!r}, wind_mps={wind_mps!r}, "
-                f"target_speed_mps={target_speed_mps!r}; state kept")
-            exc.outputs = rows[bad[0]]  # type: ignore[attr-defined]
-            exc.error_bits = int(err)  # type: ignore[attr-defined]
-            raise exc
+                f"target_speed_mps={target_speed_mps!r}; state kept",
+                outputs=rows[bad[0]], error_bits=int(err))
         if commit:
             self._z = z
         else:
@@ -278,7 +274,7 @@ class PeriodStepper:
     def commit(self) -> None:
         """Adopt the state of the last ``advance(..., commit=False)``."""
         if self._pending is None:
-            raise ConfigError("PeriodStepper.commit: no uncommitted advance to adopt")
+            raise TwinConfigError("PeriodStepper.commit: no uncommitted advance to adopt")
         self._z, self._pending = self._pending, None
 
     def reset(self, state: PlantState) -> None:

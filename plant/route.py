@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from hil.errors import ConfigError
 from plant._jax import jax
+from plant.errors import TwinConfigError
 from plant.table import row_values
 
 
@@ -48,7 +48,7 @@ class Route:
                    grade: Sequence[float] | np.ndarray) -> Route:
         """Validate a grade table and precompute the altitude at each breakpoint.
 
-        Raises :class:`hil.errors.ConfigError` (naming the offending index and value)
+        Raises :class:`plant.errors.TwinConfigError` (naming the offending index and value)
         when the table is empty, the lengths differ, a value is not finite, the
         positions are not strictly increasing, or a grade exceeds +-100 % (45 deg).
         """
@@ -56,27 +56,27 @@ class Route:
             pos = np.array(position_m, dtype=np.float64).reshape(-1)  # copies
             grd = np.array(grade, dtype=np.float64).reshape(-1)
         except (TypeError, ValueError) as exc:
-            raise ConfigError(f"route table is not numeric: {exc}") from exc
+            raise TwinConfigError(f"route table is not numeric: {exc}") from exc
         if pos.size == 0:
-            raise ConfigError("route table is empty: give at least one (position_m, grade) row")
+            raise TwinConfigError("route table is empty: give at least one (position_m, grade) row")
         if pos.size != grd.size:
-            raise ConfigError(
+            raise TwinConfigError(
                 f"route table: {pos.size} positions but {grd.size} grades (must be equal)")
         for name, arr in (("position_m", pos), ("grade", grd)):
             bad = np.flatnonzero(~np.isfinite(arr))
             if bad.size:
-                raise ConfigError(
+                raise TwinConfigError(
                     f"route table: {name}[{bad[0]}] = {float(arr[bad[0]])} is not finite")
         steps = np.diff(pos)
         if np.any(steps <= 0.0):
             i = int(np.flatnonzero(steps <= 0.0)[0])
-            raise ConfigError(
+            raise TwinConfigError(
                 f"route table: position_m must be strictly increasing, but "
                 f"position_m[{i}] = {pos[i]} and position_m[{i + 1}] = {pos[i + 1]}")
         steep = np.flatnonzero(np.abs(grd) > 1.0)
         if steep.size:
             i = int(steep[0])
-            raise ConfigError(
+            raise TwinConfigError(
                 f"route table: grade[{i}] = {grd[i]} exceeds the +-1.0 (45 deg) limit")
         sin_theta = np.sin(np.arctan(grd))
         alt = np.concatenate([[0.0], np.cumsum(sin_theta[:-1] * steps)])
@@ -91,7 +91,7 @@ class Route:
     def constant(cls, grade: float) -> Route:
         """One grade everywhere (e.g. 0.06 for the soak, -0.03 for the coast)."""
         if not math.isfinite(grade):
-            raise ConfigError(f"route grade {grade!r} is not finite")
+            raise TwinConfigError(f"route grade {grade!r} is not finite")
         return cls.from_table([0.0], [grade])
 
 

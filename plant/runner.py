@@ -27,8 +27,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from hil.errors import ConfigError
 from plant._jax import jax, jnp
+from plant.errors import TwinConfigError
 from plant.params import PlantParams
 from plant.state import PlantState
 from plant.step import TickInputs, TickOutputs, observe, step
@@ -75,7 +75,8 @@ def constant_schedule(
     """A schedule holding the same conditions for ``duration_s`` (rounded to whole periods)."""
     n = round(duration_s / control_period_s)
     if n < 1:
-        raise ConfigError(f"constant_schedule: duration {duration_s} s is shorter than a period")
+        raise TwinConfigError(
+            f"constant_schedule: duration {duration_s} s is shorter than a period")
     full = np.full
     return Schedule(full(n, float(ambient_temp_k)), full(n, float(wind_mps)),
                     full(n, float(target_speed_mps)))
@@ -191,18 +192,18 @@ def _validate(schedule: Schedule, ticks_per_period: int, record_every: int) -> S
     arrays = [np.asarray(a, dtype=np.float64).reshape(-1) for a in schedule]
     lengths = {a.shape[0] for a in arrays}
     if len(lengths) != 1:
-        raise ConfigError(f"schedule arrays differ in length: {[a.shape[0] for a in arrays]}")
+        raise TwinConfigError(f"schedule arrays differ in length: {[a.shape[0] for a in arrays]}")
     n = lengths.pop()
     for name, a in zip(Schedule._fields, arrays, strict=True):
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
-            raise ConfigError(f"schedule.{name}[{bad[0]}] = {float(a[bad[0]])} is not finite")
+            raise TwinConfigError(f"schedule.{name}[{bad[0]}] = {float(a[bad[0]])} is not finite")
     if not (isinstance(ticks_per_period, int) and ticks_per_period >= 1):
-        raise ConfigError(f"ticks_per_period = {ticks_per_period!r} must be an integer >= 1")
+        raise TwinConfigError(f"ticks_per_period = {ticks_per_period!r} must be an integer >= 1")
     if not (isinstance(record_every, int) and record_every >= 1):
-        raise ConfigError(f"record_every = {record_every!r} must be an integer >= 1")
+        raise TwinConfigError(f"record_every = {record_every!r} must be an integer >= 1")
     if n == 0 or n % record_every:
-        raise ConfigError(
+        raise TwinConfigError(
             f"schedule has {n} periods: must be a positive multiple of record_every={record_every}")
     return Schedule(*arrays)
 

@@ -12,8 +12,8 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
-from hil.errors import ConfigError
 from plant._jax import jax, jnp
+from plant.errors import TwinConfigError
 from plant.motor import magnetic_energy_j
 from plant.params import PlantParams
 from plant.route import altitude_at
@@ -123,7 +123,7 @@ def stored_energy(params: PlantParams, state: PlantState) -> StoredEnergy:
 
 def _check(name: str, value: float, low: float, high: float) -> float:
     if not (math.isfinite(value) and low <= value <= high):
-        raise ConfigError(f"initial_state: {name} = {value!r} outside [{low}, {high}]")
+        raise TwinConfigError(f"initial_state: {name} = {value!r} outside [{low}, {high}]")
     return float(value)
 
 
@@ -139,7 +139,7 @@ def initial_state(
 ) -> PlantState:
     """A plant at rest electrically (no current, relaxed RC branches, full W').
 
-    Raises :class:`hil.errors.ConfigError` for a value outside its physical range
+    Raises :class:`plant.errors.TwinConfigError` for a value outside its physical range
     (SOC 0..1, temperatures 200..450 K, speed -30..30 m/s, finite position).
     """
     soc = _check("soc", soc, 0.0, 1.0)

@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from hil.errors import ConfigError
 from plant._jax import jax
+from plant.errors import TwinConfigError
 from plant.params import PlantParams
 from plant.runner import ControlLaw, Schedule, _simulate, _validate
 from plant.state import PlantState
@@ -64,14 +64,14 @@ class SweepResult:
 def stack(trees: Sequence[Any], what: str) -> Any:
     """One PyTree whose leaves are the ``trees``' leaves stacked along a new first axis."""
     if not trees:
-        raise ConfigError(f"sweep: no {what} given")
+        raise TwinConfigError(f"sweep: no {what} given")
     structures = {jax.tree.structure(t) for t in trees}
     if len(structures) != 1:
-        raise ConfigError(f"sweep: the {what} differ in structure (for example a route with "
+        raise TwinConfigError(f"sweep: the {what} differ in structure (for example a route with "
                           f"another number of rows); a sweep needs them all alike")
     shapes = [[np.shape(leaf) for leaf in jax.tree.leaves(t)] for t in trees]
     if any(s != shapes[0] for s in shapes):
-        raise ConfigError(f"sweep: the {what} differ in array shapes (route tables of "
+        raise TwinConfigError(f"sweep: the {what} differ in array shapes (route tables of "
                           f"different lengths?); a sweep needs them all alike")
     return jax.tree.map(lambda *leaves: np.stack([np.asarray(x) for x in leaves]), *trees)
 
@@ -94,23 +94,23 @@ def run_sweep(
     """Run every variant ``i`` (``params[i]``, ``states0[i]``, ``law_states0[i]``,
     ``schedules[i]``) offline with ``law`` in the loop, all in one compiled call.
 
-    Raises :class:`hil.errors.ConfigError` when the sequences differ in length or the
+    Raises :class:`plant.errors.TwinConfigError` when the sequences differ in length or the
     variants differ in structure, and for any schedule ``run_offline`` would refuse.
     """
     n = len(params)
     if n == 0:
-        raise ConfigError("sweep: no parameter sets given")
+        raise TwinConfigError("sweep: no parameter sets given")
     if not (len(states0) == len(law_states0) == len(schedules) == n):
-        raise ConfigError(
+        raise TwinConfigError(
             f"sweep: {n} parameter sets, {len(states0)} initial states, {len(law_states0)} law "
             f"states and {len(schedules)} schedules: give one of each per variant")
     checked = [_validate(s, ticks_per_period, record_every) for s in schedules]
     lengths = {s.ambient_temp_k.shape[0] for s in checked}
     if len(lengths) != 1:
-        raise ConfigError(f"sweep: schedules of different lengths {sorted(lengths)}")
+        raise TwinConfigError(f"sweep: schedules of different lengths {sorted(lengths)}")
     tick_s = {float(p.tick_s) for p in params}
     if len(tick_s) != 1:
-        raise ConfigError(f"sweep: parameter sets with different ticks {sorted(tick_s)}")
+        raise TwinConfigError(f"sweep: parameter sets with different ticks {sorted(tick_s)}")
     batch = (stack(params, "parameter sets"), stack(states0, "initial states"),
              stack(law_states0, "law states"), stack(checked, "schedules"))
     started = time.perf_counter()

@@ -37,7 +37,7 @@ from plant._jax import jax, jnp
 from plant.audit import audit_table
 from plant.integrate import rk4_step
 from plant.motor import losses as motor_losses
-from plant.params import PlantParams, default_params
+from plant.params import ZERO_C_K, PlantParams, default_params
 from plant.route import Route
 from plant.runner import OfflineResult, Sensed, constant_schedule, run_offline
 from plant.state import initial_state
@@ -185,7 +185,7 @@ def run_thermal_rc(duration_s: float = 600.0, h_s: float = 0.01) -> dict[str, fl
     rise = steady - AMBIENT_K
     target = AMBIENT_K + (1.0 - math.exp(-1.0)) * rise
     tau = float(np.interp(target, temps, times))
-    return {"thermal_rc_steady_c": steady - 273.15, "thermal_rc_tau_s": tau}
+    return {"thermal_rc_steady_c": steady - ZERO_C_K, "thermal_rc_tau_s": tau}
 
 
 SOAK_LAW = partial(full_assist_law, control_law.LawParams())
@@ -226,9 +226,9 @@ def soak_figures(with_derate: OfflineResult, without: OfflineResult) -> dict[str
         "winding_case_offset_k": offset,
         "iq_median_before_a": before,
         "iq_median_after_a": after,
-        "winding_peak_c": float(np.max(winding)) - 273.15,
-        "winding_peak_no_derate_c": float(np.max(without.trace["winding_temp_k"])) - 273.15,
-        "winding_end_no_derate_c": float(without.trace["winding_temp_k"][-1]) - 273.15,
+        "winding_peak_c": float(np.max(winding)) - ZERO_C_K,
+        "winding_peak_no_derate_c": float(np.max(without.trace["winding_temp_k"])) - ZERO_C_K,
+        "winding_end_no_derate_c": float(without.trace["winding_temp_k"][-1]) - ZERO_C_K,
         "mean_speed_kmh": float(np.mean(tr["speed_kmh"])),
     }
 

@@ -7,7 +7,6 @@ import sys
 
 import pytest
 
-from hil.errors import PlantError
 from plant.audit import (
     ALL_TERMS,
     IN_TERMS,
@@ -16,6 +15,7 @@ from plant.audit import (
     audit_table,
     format_table,
 )
+from plant.errors import TwinAuditError
 
 
 def _terms(**overrides: float) -> dict[str, float]:
@@ -59,12 +59,12 @@ def test_regeneration_does_not_divide_by_a_small_input() -> None:
 def test_missing_term_is_named() -> None:
     energy = _terms()
     del energy["e_shaft_friction_j"]
-    with pytest.raises(PlantError, match="shaft_friction"):
+    with pytest.raises(TwinAuditError, match="shaft_friction"):
         audit_table(energy)
 
 
 def test_non_finite_term_is_named() -> None:
-    with pytest.raises(PlantError, match="aero"):
+    with pytest.raises(TwinAuditError, match="aero"):
         audit_table(_terms(aero=float("nan")))
 
 

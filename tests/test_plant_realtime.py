@@ -8,8 +8,8 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from hil.errors import ConfigError, PlantError
 from plant.audit import audit_table
+from plant.errors import TwinConfigError, TwinStepError
 from plant.params import default_params
 from plant.realtime import OUTPUT_FIELDS, TickStepper, describe_error
 from plant.route import Route
@@ -72,7 +72,7 @@ def test_error_raises_plant_error_and_keeps_the_state(stepper: TickStepper) -> N
     stepper.reset(initial_state(stepper.params))
     for _ in range(10):
         good = stepper.tick(10.0, AMBIENT_K, 0.0, 3.0)
-    with pytest.raises(PlantError, match="non-finite input") as caught:
+    with pytest.raises(TwinStepError, match="non-finite input") as caught:
         stepper.tick(float("nan"), AMBIENT_K, 0.0, 3.0)
     assert caught.value.error_bits == 4  # type: ignore[attr-defined]
     assert stepper.ticks == 10
@@ -92,11 +92,11 @@ def test_state_round_trip_and_reset_checks(stepper: TickStepper) -> None:
 def test_bad_construction_is_refused() -> None:
     params = default_params()
     state = initial_state(params)
-    with pytest.raises(ConfigError, match="tick_s"):
+    with pytest.raises(TwinConfigError, match="tick_s"):
         TickStepper(params, state, tick_s=0.0)
-    with pytest.raises(ConfigError, match="substeps"):
+    with pytest.raises(TwinConfigError, match="substeps"):
         TickStepper(params, state, substeps=0)
-    with pytest.raises(ConfigError, match="soc"):
+    with pytest.raises(TwinConfigError, match="soc"):
         initial_state(params, soc=1.5)
 
 
@@ -126,7 +126,7 @@ def test_period_stepper_keeps_its_state_on_a_plant_error() -> None:
     good = periods.period(np.zeros(10), AMBIENT_K, 0.0, 0.0)
     bad = np.zeros(10)
     bad[3] = math.nan
-    with pytest.raises(PlantError, match="tick 3"):
+    with pytest.raises(TwinStepError, match="tick 3"):
         periods.period(bad, AMBIENT_K, 0.0, 0.0)
     again = periods.period(np.zeros(10), AMBIENT_K, 0.0, 0.0)
     assert again[0, periods.index["time_s"]] == pytest.approx(

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hil.errors import ConfigError
+from plant.errors import TwinConfigError
 from plant.route import Route, altitude_at, grade_at, sin_theta_at
 
 
@@ -54,7 +54,7 @@ def test_altitude_is_the_exact_integral_and_continuous() -> None:
 )
 def test_bad_tables_are_refused_with_the_offending_entry(
         positions: list, grades: list, fragment: str) -> None:
-    with pytest.raises(ConfigError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(TwinConfigError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
         Route.from_table(positions, grades)
 
 

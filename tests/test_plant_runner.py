@@ -7,8 +7,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hil.errors import ConfigError
 from plant._jax import jnp
+from plant.errors import TwinConfigError
 from plant.params import default_params
 from plant.realtime import TickStepper
 from plant.route import Route
@@ -97,11 +97,11 @@ def test_merge_keeps_last_values_peaks_and_first_crossing() -> None:
 )
 def test_bad_schedules_are_refused(schedule: Schedule, kw: dict, fragment: str) -> None:
     params = default_params()
-    with pytest.raises(ConfigError, match=fragment):
+    with pytest.raises(TwinConfigError, match=fragment):
         run_offline(params, initial_state(params), counting_law,
                     (jnp.asarray(0.0), jnp.asarray(0.0)), schedule, **kw)
 
 
 def test_constant_schedule_refuses_zero_duration() -> None:
-    with pytest.raises(ConfigError, match="shorter than a period"):
+    with pytest.raises(TwinConfigError, match="shorter than a period"):
         constant_schedule(0.001)

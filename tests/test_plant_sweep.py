@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from test_plant_runner import IQ_A, counting_law
 
-from hil.errors import ConfigError
 from plant._jax import jnp
+from plant.errors import TwinConfigError
 from plant.params import default_params
 from plant.route import Route
 from plant.runner import constant_schedule, run_offline
@@ -49,12 +49,12 @@ def test_variants_must_be_alike() -> None:
     a = variant(150.0, 280.0)
     other_route = default_params(Route.from_table([0.0, 10.0], [0.0, 0.05]))
     b = (other_route, initial_state(other_route), a[2], a[3])
-    with pytest.raises(ConfigError, match="differ"):
+    with pytest.raises(TwinConfigError, match="differ"):
         run_sweep([a[0], b[0]], [a[1], b[1]], counting_law, [a[2], b[2]], [a[3], b[3]])
-    with pytest.raises(ConfigError, match="one of each per variant"):
+    with pytest.raises(TwinConfigError, match="one of each per variant"):
         run_sweep([a[0]], [a[1], a[1]], counting_law, [a[2]], [a[3]])
     short = constant_schedule(0.2, target_speed_mps=4.0)
-    with pytest.raises(ConfigError, match="different lengths"):
+    with pytest.raises(TwinConfigError, match="different lengths"):
         run_sweep([a[0], a[0]], [a[1], a[1]], counting_law, [a[2], a[2]], [a[3], short])
-    with pytest.raises(ConfigError, match="no parameter sets"):
+    with pytest.raises(TwinConfigError, match="no parameter sets"):
         run_sweep([], [], counting_law, [], [])

@@ -20,10 +20,11 @@ from typing import Any
 import pytest
 
 from hil.errors import ConfigError, McapError
+from hil.jsonvalues import json_clean
 from hil.mcaplog.writer import RunLogWriter
 from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunEnd, RunInfo
 from hil.report import REPORT_FILES, write_reports
-from hil.report.values import format_value, json_safe
+from hil.report.values import format_value
 
 pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
 
@@ -223,7 +224,7 @@ def check_report_dir(out: Path) -> dict[str, Any]:
     for name, g in summary["gates"].items():
         row = page.gates[name]
         assert row["text"]["verdict"].strip() == g["verdict"].replace("_", " "), name
-        assert row["figures"] == json_safe(g["figures"]), f"{name}: figures differ"
+        assert row["figures"] == json_clean(g["figures"]), f"{name}: figures differ"
         shown = row["text"]["figures"]
         for key, value in g["figures"].items():
             if isinstance(value, int | float | str) and not isinstance(value, bool):

@@ -26,6 +26,7 @@ import numpy as np
 from control import law
 from hil.controller.faults import ControllerOptions
 from hil.controller.sensors import FAULT_E2E_ERROR, FAULT_NONE, SensorMonitor
+from hil.units import ZERO_C_K
 
 logger = logging.getLogger(__name__)
 
@@ -34,7 +35,6 @@ RUN_RUNNING = 1
 RUN_PAUSED = 2
 RUN_STOPPED = 3
 
-KELVIN_OFFSET = 273.15
 
 SENSOR_MESSAGES = ("BENCH_Wheel", "BENCH_Pedal", "BENCH_Motor")
 # Errors of a sensor frame that make it untrustworthy (the ICD's "bad CRC or stale counter").
@@ -67,7 +67,7 @@ class SensorValues:
 
     speed_kmh: float = 0.0
     pedal_torque_nm: float = 0.0
-    case_temp_k: float = 25.0 + KELVIN_OFFSET
+    case_temp_k: float = 25.0 + ZERO_C_K
 
 
 @dataclass
@@ -136,7 +136,7 @@ class ControllerCore:
         elif message == "BENCH_Pedal":
             self.values.pedal_torque_nm = float(signals["PedalTorque"])
         elif message == "BENCH_Motor":
-            self.values.case_temp_k = float(signals["MotorCaseTemp"]) + KELVIN_OFFSET
+            self.values.case_temp_k = float(signals["MotorCaseTemp"]) + ZERO_C_K
 
     def rebase(self, now_ms: float) -> None:
         """The time base changed (a switch between REALTIME and a clock-slaved mode).

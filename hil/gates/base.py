@@ -23,6 +23,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
+from hil.jsonvalues import json_clean
 from hil.records import FrameRecord, PeriodRecord, RunEnd
 
 if TYPE_CHECKING:
@@ -105,23 +106,6 @@ class RunVerdict:
 
     verdict: Verdict
     gates: dict[str, GateResult] = field(default_factory=dict)
-
-
-def json_clean(value: Any) -> Any:
-    """Figures as plain JSON: NaN/inf -> None, tuples -> lists, numpy scalars -> Python."""
-    if isinstance(value, bool) or value is None or isinstance(value, str):
-        return value
-    if isinstance(value, int):
-        return int(value)
-    if isinstance(value, float):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        return {str(k): json_clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_clean(v) for v in value]
-    if hasattr(value, "item"):  # numpy scalar
-        return json_clean(value.item())
-    raise TypeError(f"figure value {value!r} of type {type(value).__name__} is not JSON")
 
 
 def percentiles(values: Any, qs: Sequence[float]) -> list[float | None]:

@@ -80,7 +80,7 @@ class RunContext:
     # ---------------------------------------------------------------- events
     def emit(self, seq: int, sim_time_s: float, gate: str, verdict: Verdict,
              detail: dict[str, Any]) -> None:
-        from hil.gates.base import json_clean
+        from hil.jsonvalues import json_clean
 
         self.events.append(GateEvent(seq=seq, sim_time_s=sim_time_s, gate=gate, verdict=verdict,
                                      detail=json_clean(detail)))

@@ -43,7 +43,7 @@ class EnergyAudit(Gate):
     def close(self, end: RunEnd) -> None:
         if self.energy_j is None:
             return
-        from plant.audit import audit_table
+        from hil.plant_adapter import audit_table
 
         try:
             table = audit_table(self.energy_j)

@@ -6,8 +6,7 @@ from typing import Any, ClassVar
 
 from hil.gates.base import CONTROL_PERIOD_S, Gate
 from hil.records import PeriodRecord
-
-KELVIN_OFFSET = 273.15
+from hil.units import ZERO_C_K
 
 
 class WindingLimit(Gate):
@@ -46,7 +45,7 @@ class WindingLimit(Gate):
     def figures(self) -> dict[str, Any]:
         return {
             "peak_winding_temp_k": self.peak_k,
-            "peak_winding_temp_c": (self.peak_k - KELVIN_OFFSET if self.peak_k is not None
+            "peak_winding_temp_c": (self.peak_k - ZERO_C_K if self.peak_k is not None
                                     else None),
             "peak_time_s": self.peak_time_s,
             "time_above_s": self.periods_above * CONTROL_PERIOD_S,

@@ -25,9 +25,9 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import ConfigError
+from hil.jsonvalues import json_clean
 from hil.report.build import RenderedReport, RunEvidence, render_report
 from hil.report.compare import changed_gates
-from hil.report.values import json_safe
 
 __all__ = ["GENERATED_KEY", "REPORT_FILES", "RunEvidence", "render_report", "write_rendered",
            "write_reports"]
@@ -61,7 +61,7 @@ def _prepare_out_dir(out_dir: Path) -> None:
 
 def summary_json(summary: dict[str, Any]) -> bytes:
     """summary.json bytes: strict JSON (NaN -> null), sorted keys, 2-space indent."""
-    return (json.dumps(json_safe(summary), indent=2, sort_keys=True, allow_nan=False)
+    return (json.dumps(json_clean(summary), indent=2, sort_keys=True, allow_nan=False)
             + "\n").encode()
 
 

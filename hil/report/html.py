@@ -18,9 +18,10 @@ from dataclasses import dataclass
 from html import escape
 from typing import Any
 
+from hil.jsonvalues import json_clean
 from hil.report.compare import GateComparison, compare_gates
 from hil.report.plots import Plot
-from hil.report.values import DASH, format_mapping, format_value, json_safe
+from hil.report.values import DASH, format_mapping, format_value
 
 logger = logging.getLogger(__name__)
 
@@ -258,7 +259,7 @@ def _gate_table(summary: Mapping[str, Any], comparison: list[GateComparison] | N
         cmp = by_name.get(name)
         changed = cmp is not None and cmp.verdict_changed
         cls = ' class="changed"' if changed else ""
-        figures_json = escape(json.dumps(json_safe(figures or {}), sort_keys=True), quote=True)
+        figures_json = escape(json.dumps(json_clean(figures or {}), sort_keys=True), quote=True)
         cells = [
             f"<td><code>{escape(name)}</code></td>",
             f"<td>{'yes' if g.get('required') else 'no'}</td>",

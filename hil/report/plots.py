@@ -28,6 +28,7 @@ from hil.report.series import (
 )
 from hil.report.svg import figure_to_inline_svg, new_figure
 from hil.report.thresholds import Thresholds
+from hil.units import ZERO_C_K
 
 logger = logging.getLogger(__name__)
 
@@ -36,7 +37,6 @@ MAX_SPANS = 600  # assist-state background spans on the speed plot
 MAX_CUTOFF_PANELS = 6
 CUTOFF_WINDOW_S = 4.0
 TORQUE_FLOOR_NM = 1e-4  # log-scale floor for the torque decay plot
-KELVIN_OFFSET = 273.15
 
 STATE_COLOURS: dict[int, str] = {0: "#d9d9d9", 1: "#b7e1b0", 2: "#f7c59f", 3: "#fde68a",
                                  4: "#f4a6a6"}
@@ -184,11 +184,11 @@ def cutoff_torque_plot(plant: PlantSeries, th: Thresholds,
 
 
 def _k_to_c(kelvin: Any) -> Any:
-    return np.asarray(kelvin) - KELVIN_OFFSET
+    return np.asarray(kelvin) - ZERO_C_K
 
 
 def _c_to_k(celsius: Any) -> Any:
-    return np.asarray(celsius) + KELVIN_OFFSET
+    return np.asarray(celsius) + ZERO_C_K
 
 
 def temperature_plot(plant: PlantSeries, th: Thresholds) -> Plot:
@@ -205,7 +205,7 @@ def temperature_plot(plant: PlantSeries, th: Thresholds) -> Plot:
     ax.axhline(th.derate_end_k, color="#ed7d31", linewidth=0.8, linestyle=":",
                label=f"assist zero {th.derate_end_k:g} K")
     ax.axhline(th.winding_limit_k, color="#c00000", linewidth=1.2,
-               label=f"winding limit {th.winding_limit_k - KELVIN_OFFSET:g} degC")
+               label=f"winding limit {th.winding_limit_k - ZERO_C_K:g} degC")
     ax.set_xlabel("simulated time [s]")
     ax.set_ylabel("temperature [K]")
     ax.set_xlim(float(plant.time_s[0]), float(plant.time_s[-1]))
@@ -220,7 +220,7 @@ def temperature_plot(plant: PlantSeries, th: Thresholds) -> Plot:
         f"must start derating once the case passes {th.derate_start_k:g} K (dashed) and reach "
         f"zero assist at {th.derate_end_k:g} K (dotted); the winding must stay under the red "
         f"limit line. Peak winding here: {plant.winding_temp_k[i_peak]:.2f} K "
-        f"({plant.winding_temp_k[i_peak] - KELVIN_OFFSET:.2f} degC) at "
+        f"({plant.winding_temp_k[i_peak] - ZERO_C_K:.2f} degC) at "
         f"{plant.time_s[i_peak]:.2f} s." + _decimation_note(len(plant)))
     return Plot("temperatures", title, figure_to_inline_svg(fig, "temps"), caption)
 

@@ -15,6 +15,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
+from hil.units import ZERO_C_K
+
 logger = logging.getLogger(__name__)
 
 
@@ -34,7 +36,7 @@ class Thresholds:
     derate_cap_a: float = 28.57
     derate_margin_a: float = 0.5
     derate_response_s: float = 1.0
-    winding_limit_k: float = 120.0 + 273.15
+    winding_limit_k: float = 120.0 + ZERO_C_K
     lateness_p99_us: float = 200.0
 
     @property

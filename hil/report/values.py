@@ -51,14 +51,3 @@ def format_mapping(values: Mapping[str, Any] | None) -> list[tuple[str, str]]:
 def one_line(values: Mapping[str, Any] | None) -> str:
     """A figures dict on one line: ``key=value; key=value``."""
     return "; ".join(f"{k}={v}" for k, v in format_mapping(values))
-
-
-def json_safe(value: Any) -> Any:
-    """``value`` with NaN and infinities replaced by None, tuples by lists (strict JSON)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_safe(v) for v in value]
-    return value
