@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from hil.gates.base import RunVerdict
+from hil.gates.results import RunVerdict
 from hil.jsonvalues import json_clean
 from hil.records import RunEnd, RunInfo
 

@@ -11,9 +11,9 @@ Each gate lives in its own module (see :mod:`hil.gates.registry`); the
 docstring of each gate class states exactly how its requirement is applied.
 """
 
-from hil.gates.base import GateEvent, GateResult, RunVerdict, Verdict
 from hil.gates.gateset import GateSet, evaluate, run_verdict
 from hil.gates.registry import GATE_NAMES, GATES, default_thresholds, gate_class
+from hil.gates.results import GateEvent, GateResult, RunVerdict, Verdict
 
 __all__ = [
     "GATES",

@@ -1,4 +1,4 @@
-"""What every gate shares: verdicts, results, events, and the :class:`Gate` base class.
+"""The :class:`Gate` base class (results: :mod:`hil.gates.results`; ICD: :mod:`hil.gates.icd`).
 
 A gate is a small state machine fed the records of one run in ``seq`` order
 (:mod:`hil.records`): ``on_frame`` for the frames it subscribed to,
@@ -17,116 +17,16 @@ revised, so a gate that shows FAIL live ends FAIL.
 
 from __future__ import annotations
 
-import enum
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar
 
+from hil.gates.results import MAX_LISTED, GateResult, Verdict
 from hil.jsonvalues import json_clean
 from hil.records import FrameRecord, PeriodRecord, RunEnd
 
 if TYPE_CHECKING:
     from hil.gates.context import RunContext
-
-# ICD message ids the gates read
-MCU_COMMAND_ID = 0x110
-MCU_STATUS_ID = 0x111
-BENCH_WHEEL_ID = 0x200
-BENCH_PEDAL_ID = 0x201
-BENCH_MOTOR_ID = 0x202
-BENCH_BATTERY_ID = 0x203
-BENCH_CLOCK_ID = 0x2F0
-
-# ICD AssistState values
-ASSIST_INIT = 0
-ASSIST_ENABLED = 1
-ASSIST_CUTOFF = 2
-ASSIST_DERATE = 3
-ASSIST_FAULT = 4
-
-CONTROL_PERIOD_S = 0.010  # the BENCH_Clock / MCU_Command cycle (ICD)
-
-# decode errors that make a frame's signal values untrustworthy
-VALUE_ERRORS = frozenset({"BAD_CRC", "WRONG_DLC", "OUT_OF_RANGE", "ERROR_FRAME", "REMOTE_FRAME",
-                          "EXTENDED_ID", "UNKNOWN_ID"})
-
-MAX_LISTED = 50  # per-event lists in figures are cut to this many entries (counts stay exact)
-
-
-class Verdict(enum.StrEnum):
-    """A gate's verdict; PENDING only in the live display (nothing decided yet)."""
-
-    PASS = "PASS"
-    FAIL = "FAIL"
-    NOT_EXERCISED = "NOT_EXERCISED"
-    INCONCLUSIVE = "INCONCLUSIVE"
-    PENDING = "PENDING"
-
-
-@dataclass(slots=True)
-class GateEvent:
-    """Something a gate decided or noticed (logged to MCAP by the executive)."""
-
-    seq: int
-    sim_time_s: float
-    gate: str
-    verdict: Verdict
-    detail: dict[str, Any]
-
-
-@dataclass(slots=True)
-class GateResult:
-    """A gate's final verdict with the figures and the thresholds in force.
-
-    ``failure`` (FAIL and INCONCLUSIVE only): the first decisive violation,
-    with its sim time and the values that broke the requirement.
-    """
-
-    name: str
-    verdict: Verdict
-    required: bool
-    figures: dict[str, Any]
-    thresholds: dict[str, float]
-    failure: dict[str, Any] | None = None
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "verdict": str(self.verdict),
-            "required": self.required,
-            "figures": json_clean(self.figures),
-            "thresholds": json_clean(self.thresholds),
-            "failure": json_clean(self.failure),
-        }
-
-
-@dataclass(slots=True)
-class RunVerdict:
-    """The run's verdict (gates.md rule, see :func:`hil.gates.gateset.run_verdict`)."""
-
-    verdict: Verdict
-    gates: dict[str, GateResult] = field(default_factory=dict)
-
-
-def percentiles(values: Any, qs: Sequence[float]) -> list[float | None]:
-    """Linear-interpolation percentiles (numpy's default method) of a sequence or array.
-
-    None for each when there is no data.
-    """
-    import numpy as np
-
-    arr = np.asarray(values, dtype=np.float64)
-    if arr.size == 0:
-        return [None for _ in qs]
-    return [float(v) for v in np.percentile(arr, list(qs))]
-
-
-def command_values(rec: FrameRecord) -> tuple[int, float] | None:
-    """(AssistState, IqRequest) of a command whose values can be trusted, else None."""
-    sig = rec.signals
-    if sig is None or any(e in VALUE_ERRORS for e in rec.errors):
-        return None
-    return int(sig.get("AssistState", -1)), float(sig.get("IqRequest", math.nan))
 
 
 class Gate:

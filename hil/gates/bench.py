@@ -5,7 +5,8 @@ from __future__ import annotations
 from array import array
 from typing import Any, ClassVar
 
-from hil.gates.base import Gate, percentiles
+from hil.gates.base import Gate
+from hil.gates.results import percentiles
 from hil.records import DIRECTION_RX, FrameRecord, PeriodRecord, RunEnd
 
 

@@ -6,14 +6,9 @@ from array import array
 from collections import deque
 from typing import Any, ClassVar
 
-from hil.gates.base import (
-    BENCH_CLOCK_ID,
-    MAX_LISTED,
-    MCU_COMMAND_ID,
-    MCU_STATUS_ID,
-    Gate,
-    percentiles,
-)
+from hil.gates.base import Gate
+from hil.gates.icd import BENCH_CLOCK_ID, MCU_COMMAND_ID, MCU_STATUS_ID
+from hil.gates.results import MAX_LISTED, percentiles
 from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunEnd
 
 # decode errors that break E2E protection, and the figure each one is counted in

@@ -41,16 +41,15 @@ import bisect
 import math
 from typing import Any
 
-from hil.gates.base import (
+from hil.gates.icd import (
     BENCH_CLOCK_ID,
     BENCH_MOTOR_ID,
     BENCH_PEDAL_ID,
     BENCH_WHEEL_ID,
     CONTROL_PERIOD_S,
     MCU_COMMAND_ID,
-    GateEvent,
-    Verdict,
 )
+from hil.gates.results import GateEvent, Verdict
 from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunInfo
 
 SAFE_STATE_TIMEOUT_S = 0.050  # gates.md: safe state after 50 ms without MCU_Command

@@ -7,7 +7,9 @@ from array import array
 from collections import deque
 from typing import Any, ClassVar
 
-from hil.gates.base import CONTROL_PERIOD_S, MCU_COMMAND_ID, Gate, command_values, percentiles
+from hil.gates.base import Gate
+from hil.gates.icd import CONTROL_PERIOD_S, MCU_COMMAND_ID, command_values
+from hil.gates.results import percentiles
 from hil.records import DIRECTION_RX, FrameRecord, PeriodRecord
 
 IQ_CAP_A = 28.57  # gates.md: 12 Nm / 0.42 Nm/A

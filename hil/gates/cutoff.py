@@ -14,16 +14,16 @@ import math
 from collections import deque
 from typing import Any, ClassVar
 
-from hil.gates.base import (
+from hil.gates.base import Gate
+from hil.gates.icd import (
     ASSIST_CUTOFF,
     ASSIST_DERATE,
     ASSIST_ENABLED,
     ASSIST_FAULT,
-    MAX_LISTED,
     MCU_COMMAND_ID,
-    Gate,
     command_values,
 )
+from hil.gates.results import MAX_LISTED
 from hil.records import DIRECTION_RX, FrameRecord, PeriodRecord, RunEnd
 
 PRE_CROSSING_S = 0.050  # bench faults this long before a crossing still excuse its violation

@@ -7,9 +7,10 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from hil.errors import ConfigError, HilError
-from hil.gates.base import Gate, GateEvent, GateResult, RunVerdict, Verdict
+from hil.gates.base import Gate
 from hil.gates.context import RunContext
 from hil.gates.registry import GATE_NAMES, gate_class
+from hil.gates.results import GateEvent, GateResult, RunVerdict, Verdict
 from hil.records import FrameRecord, PeriodRecord, RunEnd, RunInfo
 
 BENCH_GATE = "bench_health"

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
-from hil.gates.base import (
+from hil.gates.base import Gate
+from hil.gates.icd import (
     ASSIST_FAULT,
     BENCH_MOTOR_ID,
     BENCH_PEDAL_ID,
     BENCH_WHEEL_ID,
     MCU_COMMAND_ID,
     MCU_STATUS_ID,
-    Gate,
     command_values,
 )
 from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunEnd

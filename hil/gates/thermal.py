@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
-from hil.gates.base import CONTROL_PERIOD_S, Gate
+from hil.gates.base import Gate
+from hil.gates.icd import CONTROL_PERIOD_S
 from hil.records import PeriodRecord
 from hil.units import ZERO_C_K
 
