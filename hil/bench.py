@@ -29,6 +29,7 @@ from hil.codec import Codec
 from hil.dut import ControllerProcess
 from hil.errors import ConfigError, ControllerError
 from hil.executive import ExecConfig, Executive, Snapshot
+from hil.recorder import LogSink
 from hil.records import RunEnd, RunInfo
 from hil.scenario import Scenario
 from hil.transport import UdpDropCounter, open_drop_counter
@@ -136,7 +137,7 @@ def run_bench(opts: BenchOptions) -> BenchResult:
     paced = opts.time_mode in ("REALTIME", "SCALED")
     cpu_plan = rtsetup.plan_cpus() if paced else None
     mcap_path = opts.out_dir / f"{sc.name}.mcap" if opts.log_enabled else None
-    sink: Any
+    sink: LogSink
     if mcap_path is not None:
         attachments = [(codec.path.name, "text/x-dbc", codec.path.read_bytes()),
                        (sc.path.name, "application/toml", sc.text.encode())]

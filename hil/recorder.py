@@ -19,7 +19,7 @@ import can
 import numpy as np
 
 from hil.codec import Decoded
-from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord
+from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunEnd, RunInfo
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +43,19 @@ class RecordSink(Protocol):
     def write_gate_status(self, seq: int, sim_time_s: float, statuses: dict[str, str]) -> None: ...
     def write_log(self, sim_time_s: float, level: int, name: str, message: str) -> None: ...
     def flush(self) -> None: ...
+
+
+class LogSink(RecordSink, Protocol):
+    """A run's whole log: a :class:`RecordSink` with its life cycle.
+
+    ``hil.mcaplog.sink.ProcessLogSink`` (the MCAP file, written by a child process) or
+    ``hil.mcaplog.sink.NullLogSink`` (``--no-log``): ``start`` before the first record,
+    then ``finish`` with the run end (and the summary, if there is one) or ``abort``.
+    """
+
+    def start(self, info: RunInfo) -> None: ...
+    def finish(self, end: RunEnd, summary: dict[str, Any] | None = None) -> None: ...
+    def abort(self) -> None: ...
 
 
 class GateFeed(Protocol):
