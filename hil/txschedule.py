@@ -20,30 +20,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hil.binding import Binding
+from hil.binding import default as default_binding
 from hil.codec import Codec
 from hil.errors import DbcError
-from hil.units import ZERO_C_K
 
 CLOCK_MESSAGE = "BENCH_Clock"
 COMMAND_MESSAGE = "MCU_Command"
 STATUS_MESSAGE = "MCU_Status"
 RUN_STATE = {"IDLE": 0, "RUNNING": 1, "PAUSED": 2, "STOPPED": 3}
 TIME_MODE_CODE = {"REALTIME": 0, "SCALED": 1, "LOCKSTEP": 2}
-
-# plant output column -> (message, signal, offset to add before sending)
-_SENSOR_MAP: tuple[tuple[str, str, str, float], ...] = (
-    ("BENCH_Wheel", "WheelSpeed", "wheel_speed_kmh", 0.0),
-    ("BENCH_Pedal", "PedalTorque", "pedal_torque_nm", 0.0),
-    ("BENCH_Pedal", "Cadence", "cadence_rpm", 0.0),
-    ("BENCH_Motor", "MotorSpeed", "motor_speed_rpm", 0.0),
-    ("BENCH_Motor", "IqMeasured", "iq_a", 0.0),
-    ("BENCH_Motor", "MotorCaseTemp", "case_temp_k", -ZERO_C_K),
-    ("BENCH_Battery", "PackVoltage", "pack_voltage_v", 0.0),
-    ("BENCH_Battery", "PackCurrent", "pack_current_a", 0.0),
-    ("BENCH_Battery", "SOC", "soc_pct", 0.0),
-    ("BENCH_Battery", "PackTemp", "pack_temp_k", -ZERO_C_K),
-)
-
 
 @dataclass(frozen=True)
 class Schedule:
@@ -83,26 +69,36 @@ class Schedule:
 
 
 class SignalMapper:
-    """Plant output row -> clamped physical signal values, per sensor message."""
+    """Plant output row -> clamped physical signal values, per sensor message.
 
-    def __init__(self, codec: Codec, index: Mapping[str, int]) -> None:
-        self._rows: dict[str, list[tuple[str, int, float, float, float]]] = {}
-        for message, signal, column, offset in _SENSOR_MAP:
-            if column not in index:
-                raise DbcError(f"plant output {column!r} (for {message}.{signal}) is missing")
-            sig = codec.db.get_message_by_name(message).get_signal_by_name(signal)
+    Which signal carries which plant output, and in which unit, is the binding's
+    ``[sensors]`` table (``hil/binding.py``; default: the bench's own ICD).
+    """
+
+    def __init__(self, codec: Codec, index: Mapping[str, int],
+                 binding: Binding | None = None) -> None:
+        bound = binding if binding is not None else default_binding()
+        # message -> (signal, column, scale, offset, low, high, wrap modulus or 0)
+        self._rows: dict[str, list[tuple[str, int, float, float, float, float, int]]] = {}
+        for s in bound.sensors:
+            if s.column not in index:
+                raise DbcError(f"plant output {s.column!r} (for {s.message}.{s.signal}) "
+                               "is missing")
+            sig = codec.db.get_message_by_name(s.message).get_signal_by_name(s.signal)
             lo = float(sig.minimum) if sig.minimum is not None else -np.inf
             hi = float(sig.maximum) if sig.maximum is not None else np.inf
-            self._rows.setdefault(message, []).append((signal, index[column], offset, lo, hi))
-        self._pulse_col = index["wheel_pulse_count"]
+            modulus = 2 ** sig.length if s.wraps else 0
+            self._rows.setdefault(s.message, []).append(
+                (s.signal, index[s.column], s.scale, s.offset, lo, hi, modulus))
 
     def signals(self, message: str, row: np.ndarray) -> dict[str, float]:
         out: dict[str, float] = {}
-        for signal, col, offset, lo, hi in self._rows.get(message, ()):
-            value = float(row[col]) + offset
-            out[signal] = lo if value < lo else hi if value > hi else value
-        if message == "BENCH_Wheel":
-            out["WheelPulseCount"] = float(int(row[self._pulse_col]) % 65536)
+        for signal, col, scale, offset, lo, hi, modulus in self._rows.get(message, ()):
+            value = float(row[col]) * scale + offset
+            if modulus:
+                out[signal] = float(int(value) % modulus)
+            else:
+                out[signal] = lo if value < lo else hi if value > hi else value
         return out
 
 

@@ -78,7 +78,7 @@ def _fresh_venv(root: Path, wheel: Path) -> Path:
 def test_the_wheel_installed_in_a_fresh_venv_runs_from_any_folder(tmp_path: Path) -> None:
     wheel = _build_wheel(tmp_path / "dist")
     names = zipfile.ZipFile(wheel).namelist()
-    assert "hil/data/dbc/ebike.dbc" in names
+    assert "hil/data/dbc/ebike.dbc" in names and "hil/data/dbc/ebike.binding.toml" in names
     assert {f"hil/data/scenarios/{p.name}" for p in (REPO / "scenarios").glob("*.toml")} \
         <= set(names)
 
@@ -93,10 +93,11 @@ def test_the_wheel_installed_in_a_fresh_venv_runs_from_any_folder(tmp_path: Path
                               timeout=timeout_s, stdin=subprocess.DEVNULL)
 
     where = run(str(venv / "bin" / "python"), "-c",
-                "import hil.resources as r; print(r.__file__); print(r.default_dbc_path())")
+                "import hil.resources as r, hil.binding as b; print(r.__file__); "
+                "print(r.default_dbc_path()); print(b.default().path)")
     assert where.returncode == 0, where.stderr
-    module, dbc = where.stdout.split()
-    assert Path(module).is_relative_to(venv) and Path(dbc).is_relative_to(venv)
+    module, dbc, binding = where.stdout.split()
+    assert all(Path(p).is_relative_to(venv) for p in (module, dbc, binding))
 
     dbc_cmd = run("hil", "dbc", "--no-signals")
     assert dbc_cmd.returncode == 0, dbc_cmd.stderr

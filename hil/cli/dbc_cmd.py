@@ -1,4 +1,10 @@
-"""``hil dbc [PATH]``: show the CAN database (messages, signals) and its worst-case bus load.
+"""``hil dbc [PATH] [--binding FILE]``: show the CAN database and its worst-case bus load.
+
+With ``--binding FILE`` the binding is checked against the DBC it names (every key, every
+mapped signal and its unit; ``docs/binding.md``) and its sensor table is shown: which
+signal carries which plant quantity, the conversion from the plant's unit, the range
+the value is clamped to. A binding that does not fit its DBC exits 3 with one line
+naming the key.
 
 The DBC is loaded exactly as the bench loads it (cantools strict mode plus the
 ICD's E2E checks), so a DBC this command accepts is one the bench accepts.
@@ -10,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 from typing import Any
 
 from hil.cli.main import EXIT_OK
@@ -20,6 +27,8 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("path", nargs="?", default=None,
                    help="DBC file (default: the bench's dbc/ebike.dbc)")
+    p.add_argument("--binding", default=None, metavar="FILE",
+                   help="check this ICD binding (and show the DBC it names)")
     p.add_argument("--bitrate", type=int, default=None, metavar="BIT_PER_S",
                    help="bit rate for the bus load (default: the DBC's Baudrate, else 500000)")
     p.add_argument("--no-signals", action="store_true", help="omit the signal tables")
@@ -53,11 +62,21 @@ def run(args: argparse.Namespace) -> int:
     from hil.busload import bus_load
     from hil.codec import Codec
 
-    codec = Codec.load(args.path)
+    binding = None
+    if args.binding is not None:
+        from hil.binding import load as load_binding
+        from hil.errors import ConfigError
+
+        binding = load_binding(args.binding)
+        if args.path is not None and Path(args.path).resolve() != binding.dbc_path:
+            raise ConfigError(f"hil dbc: {args.path} is not the DBC the binding names "
+                              f"({binding.dbc_path}); give one of the two")
+    codec = Codec.load(binding.dbc_path if binding is not None else args.path)
     db = codec.db
     load = bus_load(db, args.bitrate)
     if args.json:
         print(json.dumps({
+            "binding": _binding_json(binding) if binding is not None else None,
             "dbc": str(codec.path), "version": codec.dbc_version, "sha256": codec.dbc_sha256,
             "bitrate_bps": load.bitrate_bps,
             "messages": [{"name": m.name, "id": m.frame_id, "dlc": m.dlc,
@@ -110,4 +129,33 @@ def run(args: argparse.Namespace) -> int:
     print(f"  (without any stuff bits: {100 * load.total_load_unstuffed:.2f} %)")
     if load.not_cyclic:
         print(f"  not cyclic, not counted: {', '.join(load.not_cyclic)}")
+    if binding is not None:
+        _print_binding(binding, db)
     return EXIT_OK
+
+
+def _binding_json(binding: Any) -> dict[str, Any]:
+    return {"path": str(binding.path), "bench_node": binding.bench_node,
+            "controller_node": binding.controller_node,
+            "sensors": [{"quantity": s.quantity, "signal": f"{s.message}.{s.signal}",
+                         "unit": s.unit, "plant_output": s.column, "scale": s.scale,
+                         "offset": s.offset, "wraps": s.wraps} for s in binding.sensors],
+            "unbound": binding.unbound()}
+
+
+def _print_binding(binding: Any, db: Any) -> None:
+    print()
+    print(f"Binding {binding.path}: bench node {binding.bench_node}, controller node "
+          f"{binding.controller_node}")
+    rows = [["quantity", "signal", "unit", "from plant output", "sent as", "range"]]
+    for s in binding.sensors:
+        sig = db.get_message_by_name(s.message).get_signal_by_name(s.signal)
+        sent = "value" if s.scale == 1.0 else f"value * {s.scale:.10g}"
+        if s.offset:
+            sent += f" {'+' if s.offset > 0 else '-'} {abs(s.offset):.10g}"
+        rows.append([s.quantity, f"{s.message}.{s.signal}", s.unit, s.column,
+                     sent + (f" (mod 2^{sig.length})" if s.wraps else ""),
+                     "" if s.wraps else _range(sig.minimum, sig.maximum)])
+    _print_table(rows, right=set())
+    if binding.unbound():
+        print(f"  not sent (unbound): {', '.join(binding.unbound())}")

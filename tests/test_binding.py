@@ -1,0 +1,126 @@
+"""The ICD binding: which signal carries which plant quantity, checked against its DBC."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.binding import SENSOR_QUANTITIES, BindingError, default_binding_path, load
+from hil.cli.main import EXIT_OK, EXIT_USAGE, main
+from hil.codec import Codec, default_dbc_path
+from hil.txschedule import SignalMapper
+from hil.units import ZERO_C_K, conversion
+
+
+def _copy(tmp_path: Path, binding_text: str | None = None, dbc_text: str | None = None) -> Path:
+    """The default binding and DBC copied into ``tmp_path``, optionally rewritten."""
+    dbc = tmp_path / "ebike.dbc"
+    dbc.write_text(dbc_text if dbc_text is not None else default_dbc_path().read_text())
+    binding = tmp_path / "ebike.binding.toml"
+    binding.write_text(binding_text if binding_text is not None
+                       else default_binding_path().read_text())
+    return binding
+
+
+def _edited(tmp_path: Path, old: str, new: str) -> Path:
+    text = default_binding_path().read_text()
+    assert old in text
+    return _copy(tmp_path, text.replace(old, new))
+
+
+def test_the_default_binding_binds_every_sensor_quantity_of_the_icd() -> None:
+    b = load()
+    assert b.bench_node == "BENCH" and b.controller_node == "MCU"
+    assert b.unbound() == []
+    assert {s.quantity for s in b.sensors} == set(SENSOR_QUANTITIES)
+    case = next(s for s in b.sensors if s.quantity == "case_temp")
+    assert (case.message, case.signal, case.unit) == ("BENCH_Motor", "MotorCaseTemp", "degC")
+    assert (case.scale, case.offset) == (1.0, -ZERO_C_K)
+
+
+@pytest.mark.parametrize(("old", "new", "key", "fragment"), [
+    ('"BENCH_Wheel.WheelSpeed"', '"BENCH_Wheels.WheelSpeed"', "sensors.wheel_speed.signal",
+     "message 'BENCH_Wheels' is not in the DBC"),
+    ('"BENCH_Pedal.Cadence"', '"BENCH_Pedal.Cadense"', "sensors.cadence.signal",
+     "BENCH_Pedal has no signal 'Cadense'"),
+    ('unit = "rpm" }\nmotor', 'unit = "furlong" }\nmotor', "sensors.cadence.unit",
+     "unknown unit 'furlong'"),
+    ('"BENCH_Battery.PackVoltage", unit = "V"', '"BENCH_Battery.PackVoltage", unit = "A"',
+     "sensors.pack_voltage.unit", "pack_voltage is a voltage; 'A' is a current"),
+    ('"BENCH_Wheel.WheelSpeed", unit = "km/h"', '"BENCH_Wheel.WheelSpeed", unit = "mph"',
+     "sensors.wheel_speed.unit", "carries 'km/h' in the DBC, not 'mph'"),
+    ('"BENCH_Pedal.Cadence"', '"MCU_Command.IqRequest"', "sensors.cadence.signal",
+     "MCU_Command is sent by MCU, not by BENCH"),
+    ("wheel_speed = {", "wheel_speeed = {", "sensors.wheel_speeed",
+     "not a quantity the bench sends"),
+    ('bench_node = "BENCH"', 'bench_node = "RIG"', "binding.bench_node",
+     "node 'RIG' is not in ebike.dbc"),
+    ("version = 1", "version = 7", "binding.version", "this bench reads version 1"),
+    ('dbc = "ebike.dbc"', 'dbc = "other.dbc"', "binding.dbc", "other.dbc"),
+])
+def test_a_wrong_binding_names_the_key_and_what_it_could_not_find(
+        tmp_path: Path, old: str, new: str, key: str, fragment: str,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    path = _edited(tmp_path, old, new)
+    with pytest.raises(BindingError, match=key.replace(".", r"\.")) as caught:
+        load(path)
+    assert caught.value.key == key
+    assert fragment in str(caught.value)
+    assert main(["dbc", "--binding", str(path), "--no-signals"]) == EXIT_USAGE
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and key in err[0] and fragment in err[0]
+
+
+def test_a_file_that_is_not_a_binding_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(BindingError, match="not valid TOML"):
+        load(_copy(tmp_path, "this is [not toml"))
+    with pytest.raises(BindingError, match="unknown table"):
+        load(_copy(tmp_path, default_binding_path().read_text() + "\n[extras]\nx = 1\n"))
+    with pytest.raises(BindingError, match="cannot be read"):
+        load(tmp_path / "missing.toml")
+
+
+def test_the_bench_converts_to_the_unit_the_binding_names(tmp_path: Path) -> None:
+    """A DBC whose wheel speed is in m/s and case temperature in K: the bench converts."""
+    dbc = default_dbc_path().read_text()
+    dbc = dbc.replace('WheelSpeed : 16|16@1+ (0.01,0) [0|655.35] "km/h"',
+                      'WheelSpeed : 16|16@1+ (0.01,0) [0|655.35] "m/s"')
+    dbc = dbc.replace('MotorCaseTemp : 48|16@1+ (0.1,-40) [-40|250] "degC"',
+                      'MotorCaseTemp : 48|16@1+ (0.1,0) [0|600] "K"')
+    text = (default_binding_path().read_text()
+            .replace('"BENCH_Wheel.WheelSpeed", unit = "km/h"',
+                     '"BENCH_Wheel.WheelSpeed", unit = "m/s"')
+            .replace('"BENCH_Motor.MotorCaseTemp", unit = "degC"',
+                     '"BENCH_Motor.MotorCaseTemp", unit = "K"'))
+    binding = load(_copy(tmp_path, text, dbc))
+    codec = Codec.load(binding.dbc_path)
+    columns = ["wheel_speed_kmh", "wheel_pulse_count", "pedal_torque_nm", "cadence_rpm",
+               "motor_speed_rpm", "iq_a", "case_temp_k", "pack_voltage_v", "pack_current_a",
+               "soc_pct", "pack_temp_k"]
+    index = {c: i for i, c in enumerate(columns)}
+    row = np.zeros(len(columns))
+    row[index["wheel_speed_kmh"]] = 27.0
+    row[index["wheel_pulse_count"]] = 70000.0
+    row[index["case_temp_k"]] = 330.5
+    mapped = SignalMapper(codec, index, binding)
+    wheel = mapped.signals("BENCH_Wheel", row)
+    assert wheel["WheelSpeed"] == pytest.approx(7.5, rel=1e-12)  # 27 km/h in m/s
+    assert wheel["WheelPulseCount"] == 70000 % 65536
+    assert mapped.signals("BENCH_Motor", row)["MotorCaseTemp"] == 330.5
+    default = SignalMapper(Codec.load(), index)
+    assert default.signals("BENCH_Motor", row)["MotorCaseTemp"] == 330.5 - ZERO_C_K
+    assert conversion("rpm", "rad/s")[0] == pytest.approx(2 * np.pi / 60)
+
+
+def test_hil_dbc_binding_shows_the_sensor_table() -> None:
+    exe = shutil.which("hil") or f"{sys.executable} -m hil.cli.main"
+    out = subprocess.run([*exe.split(), "dbc", "--binding", str(default_binding_path()),
+                          "--no-signals"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == EXIT_OK, out.stderr
+    assert "Binding " in out.stdout
+    assert "BENCH_Motor.MotorCaseTemp" in out.stdout and "value - 273.15" in out.stdout
