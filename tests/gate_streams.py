@@ -26,9 +26,11 @@ localized by bisection on the speed function, as the plant localizes them.
 from __future__ import annotations
 
 import itertools
+import json
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,6 +39,8 @@ from hil.codec import Codec
 from hil.controller.core import RUN_IDLE, RUN_RUNNING, ControllerCore
 from hil.controller.faults import ControllerOptions
 from hil.dropouts import DropoutPlan
+from hil.gates import GateSet
+from hil.mcaplog.writer import RunLogWriter
 from hil.recorder import (
     PERIOD_COLUMNS,
     PeriodColumns,
@@ -45,6 +49,7 @@ from hil.recorder import (
     tx_frame_record,
 )
 from hil.records import FrameRecord, Injection, PeriodRecord, RunEnd, RunInfo
+from hil.summary import build_summary
 
 KT_NM_PER_A = 0.42
 TAU_S = 0.005
@@ -278,7 +283,6 @@ def simulate(
 
 def evaluate(run: Run) -> tuple[Any, list[Any], dict[str, Any]]:
     """(RunVerdict, all events, live verdicts just before finish) of a run."""
-    from hil.gates import GateSet
 
     gs = GateSet(run.info)
     events: list[Any] = []
@@ -288,3 +292,29 @@ def evaluate(run: Run) -> tuple[Any, list[Any], dict[str, Any]]:
     result = gs.finish(run.end)
     events.extend(gs.drain_events())
     return result, events, live
+
+
+def write_run(path: Path, run: Run, *, tamper: Callable[[dict[str, Any]], None] | None = None,
+              with_summary: bool = True, drop_event: int | None = None) -> dict[str, Any]:
+    """Log ``run`` as the bench does: records to the writer and the live gates, then the summary."""
+    gs = GateSet(run.info)
+    w = RunLogWriter(path, metadata={"controller": {"command": "hil-controller"}},
+                     attachments=[("scenario.toml", "application/toml", b"name = 'x'\n")])
+    w.start(run.info)
+    for rec in run.records:
+        if isinstance(rec, FrameRecord):
+            w.write_frame(rec)
+        else:
+            w.write_period(rec)
+        for ev in gs.on_record(rec):
+            if drop_event is not None and ev.seq == drop_event:
+                continue
+            w.write_gate_event(ev.seq, ev.sim_time_s, ev.gate, str(ev.verdict), ev.detail)
+    result = gs.finish(run.end)
+    summary = build_summary(run.info, run.end, result, dut_command="hil-controller",
+                            firmware_version=0x0100, mcap_path=str(path))
+    stored = json.loads(json.dumps(summary))
+    if tamper is not None:
+        tamper(stored)
+    w.finish(run.end, stored if with_summary else None)
+    return summary

@@ -8,44 +8,17 @@ import sys
 from pathlib import Path
 
 import pytest
-from gate_streams import Run, ramp, simulate
+from gate_streams import ramp, simulate, write_run
 
 from hil.cli.main import main
 from hil.gates import GateSet
 from hil.mcaplog.writer import RunLogWriter
 from hil.records import FrameRecord
-from hil.summary import build_summary
 
 pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
 
 CLIMB = ramp([(0.0, 20.0), (4.0088, 28.0)])
 EXERCISED = ("cutoff_command", "current_cap", "e2e_integrity", "command_timing", "bench_health")
-
-
-def write_run(path: Path, run: Run, *, tamper=None, with_summary: bool = True,
-              drop_event: int | None = None) -> dict:
-    """Log ``run`` as the bench does: records to the writer and the live gates, then the summary."""
-    gs = GateSet(run.info)
-    w = RunLogWriter(path, metadata={"controller": {"command": "hil-controller"}},
-                     attachments=[("scenario.toml", "application/toml", b"name = 'x'\n")])
-    w.start(run.info)
-    for rec in run.records:
-        if isinstance(rec, FrameRecord):
-            w.write_frame(rec)
-        else:
-            w.write_period(rec)
-        for ev in gs.on_record(rec):
-            if drop_event is not None and ev.seq == drop_event:
-                continue
-            w.write_gate_event(ev.seq, ev.sim_time_s, ev.gate, str(ev.verdict), ev.detail)
-    result = gs.finish(run.end)
-    summary = build_summary(run.info, run.end, result, dut_command="hil-controller",
-                            firmware_version=0x0100, mcap_path=str(path))
-    stored = json.loads(json.dumps(summary))
-    if tamper is not None:
-        tamper(stored)
-    w.finish(run.end, stored if with_summary else None)
-    return summary
 
 
 @pytest.fixture(scope="module")

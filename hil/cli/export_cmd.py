@@ -1,0 +1,36 @@
+"""``hil export RUN.mcap --format blf|asc|csv --out FILE``: a run's log for other tools.
+
+BLF and ASC (Vector CANalyzer/CANoe, python-can, asammdf) hold every CAN frame of the
+run, both directions, stamped with the MCAP's log time (the run's sim time); CSV holds
+the decoded signals and the plant state, one value per row (``time_s,topic,name,value``).
+See ``hil/export.py``. The output appears complete or not at all. Exit 0, or 3 when the
+file cannot be read or the output not written.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from hil.cli.main import EXIT_OK
+
+
+def add_parser(subparsers: Any) -> None:
+    from hil.export import FORMATS
+
+    p = subparsers.add_parser("export", help="write a run's MCAP as BLF, ASC or CSV",
+                              description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("mcap", help="the run's MCAP file")
+    p.add_argument("--format", required=True, choices=FORMATS, dest="fmt")
+    p.add_argument("--out", required=True, metavar="FILE", help="the file to write")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil.export import export
+
+    n = export(args.mcap, args.fmt, args.out)
+    what = "values" if args.fmt == "csv" else "frames"
+    print(f"{args.out}: {n} {what} from {args.mcap}")
+    return EXIT_OK

@@ -1,0 +1,144 @@
+"""A run's MCAP as the files automotive tools open: BLF and ASC (CANalyzer, CANoe), CSV.
+
+- **BLF** and **ASC**: every CAN frame of the run, both directions (``/can/rx`` is what
+  the bench received from the controller, ``/can/tx`` what it sent), through
+  python-can's own writers (:class:`can.BLFWriter`, :class:`can.ASCWriter`). A frame's
+  timestamp is its MCAP log time: the run's sim time, 0 s when the scenario clock
+  started (frames of the handshake before it are at 0 s), so the tools show the same
+  timeline as Foxglove and ``hil check``.
+- **CSV**: the decoded signals of every frame and the plant state of every 10 ms period,
+  in long form, one value per row: ``time_s,topic,name,value`` (``topic`` is the MCAP
+  topic the value came from: ``/frames/tx/BENCH_Wheel``, ``/plant/state``). Long form
+  keeps every signal and state of any DBC without a column plan; a spreadsheet or
+  pandas pivots it (``df.pivot_table(index="time_s", columns=["topic", "name"])``).
+
+The file is read message by message (``mcap``'s reader, the ROS 2 decoder for
+``can_msgs/msg/Frame``), never whole, so an export of a long run needs no more memory
+than a short one's.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import can
+
+from hil.errors import ConfigError, McapError
+from hil.mcaplog import layout
+
+FORMATS = ("blf", "asc", "csv")
+
+
+def export(mcap_path: Path | str, fmt: str, out_path: Path | str) -> int:
+    """Write ``mcap_path`` as ``fmt`` to ``out_path``; returns the number of items written."""
+    src, dst = Path(mcap_path), Path(out_path)
+    if fmt not in FORMATS:
+        raise ConfigError(f"--format {fmt}: not one of {', '.join(FORMATS)}")
+    if not src.is_file():
+        raise ConfigError(f"{src}: no such file")
+    if dst.resolve() == src.resolve():
+        raise ConfigError(f"--out {dst}: would overwrite the MCAP itself")
+    tmp = dst.with_name(f".{dst.name}.partial")
+    try:
+        n = _write_csv(src, tmp) if fmt == "csv" else _write_frames(src, fmt, tmp)
+        tmp.replace(dst)  # all or nothing: no half-written export under the final name
+    finally:
+        tmp.unlink(missing_ok=True)
+    return n
+
+
+def can_messages(mcap_path: Path) -> Iterator[can.Message]:
+    """The run's CAN frames in log-time order, as python-can messages."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    topics = list(layout.TOPIC_CAN.values())
+    for _schema, channel, message, frame in _decoded(mcap_path, topics, DecoderFactory,
+                                                     make_reader):
+        yield can.Message(
+            timestamp=message.log_time / 1e9, arbitration_id=int(frame.id),
+            is_extended_id=bool(frame.is_extended), is_remote_frame=bool(frame.is_rtr),
+            is_error_frame=bool(frame.is_error), dlc=int(frame.dlc),
+            data=bytes(frame.data[:frame.dlc]), is_rx=channel.topic == layout.TOPIC_CAN["rx"],
+            channel=0)  # python-can numbers BLF and ASC channels from 1: this is channel 1
+
+
+def _decoded(path: Path, topics: list[str], decoder_factory: Any, make_reader: Any
+             ) -> Iterator[Any]:
+    with open(path, "rb") as f:
+        try:
+            reader = make_reader(f, decoder_factories=[decoder_factory()])
+            yield from reader.iter_decoded_messages(topics=topics)
+        except Exception as exc:  # the mcap library raises its own error types
+            raise McapError(f"{path}: cannot be read as a run's MCAP ({exc}); "
+                            f"`hil recover {path}` rewrites a truncated file") from exc
+
+
+def _write_frames(src: Path, fmt: str, dst: Path) -> int:
+    writer: can.io.generic.MessageWriter = (
+        can.BLFWriter(dst) if fmt == "blf" else can.ASCWriter(dst))
+    n = 0
+    try:
+        for msg in can_messages(src):
+            writer.on_message_received(msg)
+            n += 1
+    finally:
+        writer.stop()
+    return n
+
+
+def _json_messages(src: Path) -> Iterator[tuple[str, int, Any]]:
+    from mcap.reader import make_reader
+
+    with open(src, "rb") as f:
+        try:
+            reader = make_reader(f)
+            for _schema, channel, message in reader.iter_messages(log_time_order=True):
+                topic = channel.topic
+                if topic.startswith("/frames/") or topic == layout.TOPIC_PLANT_STATE:
+                    yield topic, message.log_time, layout.loads(message.data)
+        except Exception as exc:  # the mcap library raises its own error types
+            raise McapError(f"{src}: cannot be read as a run's MCAP ({exc})") from exc
+
+
+def _csv_rows(topic: str, record: Any) -> Iterator[tuple[str, float]]:
+    if topic == layout.TOPIC_PLANT_STATE:
+        for name, value in record.items():
+            if isinstance(value, int | float) and not isinstance(value, bool):
+                yield name, float(value)
+            elif name == "energy_j" and isinstance(value, dict):
+                for term, joules in value.items():
+                    yield f"energy_j.{term}", float(joules)
+    else:
+        for name, value in (record.get("signals") or {}).items():
+            if isinstance(value, int | float) and not isinstance(value, bool):
+                yield name, float(value)
+
+
+def _write_csv(src: Path, dst: Path) -> int:
+    n = 0
+    with open(dst, "w", newline="") as out:
+        w = csv.writer(out)
+        w.writerow(["time_s", "topic", "name", "value"])
+        for topic, log_time_ns, record in _json_messages(src):
+            t = f"{log_time_ns / 1e9:.9f}"
+            for name, value in _csv_rows(topic, record):
+                w.writerow([t, topic, name, _number(value)])
+                n += 1
+    return n
+
+
+def _number(value: float) -> str:
+    return repr(value) if math.isfinite(value) else ("nan" if math.isnan(value) else
+                                                    ("inf" if value > 0 else "-inf"))
+
+
+def read_csv(path: Path | str) -> list[dict[str, str]]:
+    """The rows of an exported CSV (for tests and quick looks)."""
+    f: IO[str]
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))

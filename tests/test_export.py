@@ -1,0 +1,89 @@
+"""``hil export``: a run's MCAP (the real RunLogWriter's) as BLF, ASC and CSV, read back."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import can
+import pytest
+from gate_streams import ramp, simulate, write_run
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from hil.cli.main import EXIT_OK, EXIT_USAGE, main
+from hil.export import read_csv
+from hil.mcaplog.reader import read_run
+
+
+@pytest.fixture(scope="module")
+def mcap_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run = simulate(duration_s=2.0, speed_kmh=ramp([(0.0, 20.0), (2.0, 27.0)]),
+                   required=("cutoff_command",))
+    path = tmp_path_factory.mktemp("export") / "run.mcap"
+    write_run(path, run)
+    return path
+
+
+def _mcap_frames(path: Path) -> list[tuple[int, str, int, bytes]]:
+    """(log time ns, direction, id, data) of every raw frame, straight from the mcap library."""
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        return [(m.log_time, c.topic.rsplit("/", 1)[1], int(d.id), bytes(d.data[:d.dlc]))
+                for _s, c, m, d in reader.iter_decoded_messages(topics=["/can/rx", "/can/tx"])]
+
+
+@pytest.mark.parametrize(("fmt", "reader"), [("blf", can.BLFReader), ("asc", can.ASCReader)])
+def test_every_frame_reads_back_with_its_id_data_direction_and_log_time(
+        tmp_path: Path, mcap_file: Path, fmt: str, reader: type) -> None:
+    out = tmp_path / f"run.{fmt}"
+    assert main(["export", str(mcap_file), "--format", fmt, "--out", str(out)]) == EXIT_OK
+    expected = _mcap_frames(mcap_file)
+    got = list(reader(str(out)))
+    assert len(got) == len(expected) > 300
+    directions = {"rx": 0, "tx": 0}
+    for msg, (log_ns, direction, arb_id, data) in zip(got, expected, strict=True):
+        assert msg.arbitration_id == arb_id and bytes(msg.data) == data
+        assert msg.is_rx == (direction == "rx")
+        # BLF keeps nanoseconds; ASC writes microseconds
+        assert msg.timestamp == pytest.approx(log_ns / 1e9, abs=1e-9 if fmt == "blf" else 1e-6)
+        directions[direction] += 1
+    assert directions["rx"] > 0 and directions["tx"] > 0
+
+
+def test_the_csv_holds_every_decoded_signal_and_plant_state(tmp_path: Path,
+                                                            mcap_file: Path) -> None:
+    out = tmp_path / "run.csv"
+    assert main(["export", str(mcap_file), "--format", "csv", "--out", str(out)]) == EXIT_OK
+    rows = read_csv(out)
+    run = read_run(mcap_file)
+    wheel = [r for r in rows if r["topic"] == "/frames/tx/BENCH_Wheel"
+             and r["name"] == "WheelSpeed"]
+    sent = [f for f in run.frames if f.message == "BENCH_Wheel"]
+    assert len(wheel) == len(sent)
+    for row, rec in zip(wheel, sent, strict=True):
+        assert float(row["value"]) == rec.signals["WheelSpeed"]
+        assert float(row["time_s"]) == pytest.approx(max(rec.sim_time_s, 0.0), abs=1e-9)
+    speeds = [r for r in rows if r["topic"] == "/plant/state" and r["name"] == "speed_kmh"]
+    assert [float(r["value"]) for r in speeds] == [p.speed_kmh for p in run.periods]
+    assert all(math.isfinite(float(r["time_s"])) for r in rows)
+
+
+def test_bad_input_is_refused_and_leaves_no_partial_file(tmp_path: Path, mcap_file: Path,
+                                                         capsys: pytest.CaptureFixture[str]
+                                                         ) -> None:
+    out = tmp_path / "out.blf"
+    assert main(["export", str(tmp_path / "none.mcap"), "--format", "blf", "--out",
+                 str(out)]) == EXIT_USAGE
+    assert "no such file" in capsys.readouterr().err
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(mcap_file.read_bytes()[: mcap_file.stat().st_size // 2])
+    assert main(["export", str(cut), "--format", "blf", "--out", str(out)]) == EXIT_USAGE
+    assert "cannot be read" in capsys.readouterr().err
+    assert list(tmp_path.glob("*out.blf*")) == []
+    with pytest.raises(SystemExit) as usage:
+        main(["export", str(mcap_file), "--format", "mdf", "--out", str(out)])
+    assert usage.value.code == EXIT_USAGE
+    assert main(["export", str(mcap_file), "--format", "csv", "--out",
+                 str(mcap_file)]) == EXIT_USAGE
+    assert "overwrite the MCAP" in capsys.readouterr().err
