@@ -1,4 +1,4 @@
-"""A run's MCAP as the files automotive tools open: BLF and ASC (CANalyzer, CANoe), CSV.
+"""A run's MCAP as the files automotive tools open: BLF, ASC, MF4 and CSV.
 
 - **BLF** and **ASC**: every CAN frame of the run, both directions (``/can/rx`` is what
   the bench received from the controller, ``/can/tx`` what it sent), through
@@ -6,6 +6,11 @@
   timestamp is its MCAP log time: the run's sim time, 0 s when the scenario clock
   started (frames of the handshake before it are at 0 s), so the tools show the same
   timeline as Foxglove and ``hil check``.
+- **MF4**: the same frames as an ASAM MDF 4 bus log (python-can's :class:`can.MF4Writer`,
+  on ``asammdf``: ``pip install ebike-hil[mf4]``), with the run's DBC attached, so
+  asammdf's bus-logging extraction (``MDF.extract_bus_logging``) decodes the signals.
+  Channel times are the same log times (the file's start time is 1970-01-01 00:00 UTC,
+  so that a reader adding it gets the sim time back).
 - **CSV**: the decoded signals of every frame and the plant state of every 10 ms period,
   in long form, one value per row: ``time_s,topic,name,value`` (``topic`` is the MCAP
   topic the value came from: ``/frames/tx/BENCH_Wheel``, ``/plant/state``). Long form
@@ -21,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import math
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -30,7 +36,7 @@ import can
 from hil.errors import ConfigError, McapError
 from hil.mcaplog import layout
 
-FORMATS = ("blf", "asc", "csv")
+FORMATS = ("blf", "asc", "mf4", "csv")
 
 
 def export(mcap_path: Path | str, fmt: str, out_path: Path | str) -> int:
@@ -78,9 +84,47 @@ def _decoded(path: Path, topics: list[str], decoder_factory: Any, make_reader: A
                             f"`hil recover {path}` rewrites a truncated file") from exc
 
 
+def _mf4_writer(src: Path, dst: Path) -> can.io.generic.MessageWriter:
+    """python-can's MF4 writer with the run's DBC attached and its time origin at 0 s."""
+    try:
+        import asammdf  # noqa: F401  (python-can's MF4Writer needs it)
+    except ImportError as exc:
+        raise ConfigError("--format mf4 needs asammdf: pip install 'ebike-hil[mf4]'") from exc
+    from datetime import UTC, datetime
+
+    dbc_name, dbc_bytes = _dbc_attachment(src)
+    with tempfile.TemporaryDirectory(prefix="hil-export-") as tmp:
+        dbc_file = Path(tmp) / dbc_name  # attached under the run's own file name
+        dbc_file.write_bytes(dbc_bytes)
+        writer = can.MF4Writer(dst, database=dbc_file)
+    # MF4Writer stamps channel times relative to "now"; the export's are the MCAP log
+    # times, so the file starts at the Unix epoch (tests/test_export.py reads it back)
+    writer._mdf.header.start_time = datetime.fromtimestamp(0, UTC)
+    writer._start_time = 0.0
+    writer.last_timestamp = 0.0
+    return writer
+
+
+def _dbc_attachment(src: Path) -> tuple[str, bytes]:
+    """The DBC the run used (the MCAP's ``text/x-dbc`` attachment)."""
+    from mcap.reader import make_reader
+
+    with open(src, "rb") as f:
+        try:
+            for a in make_reader(f).iter_attachments():
+                if a.media_type == "text/x-dbc":
+                    return a.name, bytes(a.data)
+        except Exception as exc:  # the mcap library raises its own error types
+            raise McapError(f"{src}: cannot be read as a run's MCAP ({exc})") from exc
+    raise McapError(f"{src}: holds no DBC attachment (text/x-dbc) to attach to the MF4")
+
+
 def _write_frames(src: Path, fmt: str, dst: Path) -> int:
-    writer: can.io.generic.MessageWriter = (
-        can.BLFWriter(dst) if fmt == "blf" else can.ASCWriter(dst))
+    writer: can.io.generic.MessageWriter
+    if fmt == "mf4":
+        writer = _mf4_writer(src, dst)
+    else:
+        writer = can.BLFWriter(dst) if fmt == "blf" else can.ASCWriter(dst)
     n = 0
     try:
         for msg in can_messages(src):

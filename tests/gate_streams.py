@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.codec import Codec
+from hil.codec import Codec, default_dbc_path
 from hil.controller.core import RUN_IDLE, RUN_RUNNING, ControllerCore
 from hil.controller.faults import ControllerOptions
 from hil.dropouts import DropoutPlan
@@ -299,7 +299,8 @@ def write_run(path: Path, run: Run, *, tamper: Callable[[dict[str, Any]], None] 
     """Log ``run`` as the bench does: records to the writer and the live gates, then the summary."""
     gs = GateSet(run.info)
     w = RunLogWriter(path, metadata={"controller": {"command": "hil-controller"}},
-                     attachments=[("scenario.toml", "application/toml", b"name = 'x'\n")])
+                     attachments=[("scenario.toml", "application/toml", b"name = 'x'\n"),
+                                  ("ebike.dbc", "text/x-dbc", default_dbc_path().read_bytes())])
     w.start(run.info)
     for rec in run.records:
         if isinstance(rec, FrameRecord):

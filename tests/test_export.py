@@ -51,6 +51,34 @@ def test_every_frame_reads_back_with_its_id_data_direction_and_log_time(
     assert directions["rx"] > 0 and directions["tx"] > 0
 
 
+def test_the_mf4_is_a_bus_log_that_asammdf_decodes_with_the_attached_dbc(
+        tmp_path: Path, mcap_file: Path) -> None:
+    pytest.importorskip("asammdf")  # in the dev extra, so CI runs this
+    from asammdf import MDF
+
+    out = tmp_path / "run.mf4"
+    assert main(["export", str(mcap_file), "--format", "mf4", "--out", str(out)]) == EXIT_OK
+    expected = _mcap_frames(mcap_file)
+    got = list(can.MF4Reader(str(out)))
+    assert [(round(m.timestamp * 1e9), m.arbitration_id, bytes(m.data), m.is_rx)
+            for m in got] == [(t, i, d, direction == "rx") for t, direction, i, d in expected]
+    mdf = MDF(str(out))
+    data, name, _md5 = mdf.extract_attachment(0)
+    assert Path(name).name == "ebike.dbc" and data == read_run(mcap_file).attachments[
+        "ebike.dbc"]
+    dbc = tmp_path / "attached.dbc"
+    dbc.write_bytes(data)
+    decoded = mdf.extract_bus_logging({"CAN": [(str(dbc), 0)]})
+    speed = decoded.get("WheelSpeed")
+    sent = [f for f in read_run(mcap_file).frames if f.message == "BENCH_Wheel"]
+    assert len(speed.samples) == len(sent)
+    assert speed.samples.tolist() == pytest.approx([f.signals["WheelSpeed"] for f in sent],
+                                                   abs=0.005)  # the DBC's 0.01 km/h step
+    assert speed.timestamps.tolist() == pytest.approx(
+        [max(f.sim_time_s, 0.0) for f in sent], abs=1e-9)
+    mdf.close()
+
+
 def test_the_csv_holds_every_decoded_signal_and_plant_state(tmp_path: Path,
                                                             mcap_file: Path) -> None:
     out = tmp_path / "run.csv"

@@ -1,7 +1,8 @@
-"""``hil export RUN.mcap --format blf|asc|csv --out FILE``: a run's log for other tools.
+"""``hil export RUN.mcap --format blf|asc|mf4|csv --out FILE``: a run's log for other tools.
 
-BLF and ASC (Vector CANalyzer/CANoe, python-can, asammdf) hold every CAN frame of the
-run, both directions, stamped with the MCAP's log time (the run's sim time); CSV holds
+BLF, ASC (Vector CANalyzer/CANoe, python-can) and MF4 (ASAM MDF 4 bus log with the DBC
+attached: asammdf, MDF tools; needs ``pip install 'ebike-hil[mf4]'``) hold every CAN frame
+of the run, both directions, stamped with the MCAP's log time (the run's sim time); CSV holds
 the decoded signals and the plant state, one value per row (``time_s,topic,name,value``).
 See ``hil/export.py``. The output appears complete or not at all. Exit 0, or 3 when the
 file cannot be read or the output not written.
@@ -18,7 +19,7 @@ from hil.cli.main import EXIT_OK
 def add_parser(subparsers: Any) -> None:
     from hil.export import FORMATS
 
-    p = subparsers.add_parser("export", help="write a run's MCAP as BLF, ASC or CSV",
+    p = subparsers.add_parser("export", help="write a run's MCAP as BLF, ASC, MF4 or CSV",
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("mcap", help="the run's MCAP file")

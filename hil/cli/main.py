@@ -30,7 +30,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "check": ("hil.cli.check_cmd", "re-evaluate every gate of a finished run from its MCAP"),
     "report": ("hil.cli.report_cmd", "write report.html, junit.xml and summary.json from an MCAP"),
     "recover": ("hil.cli.recover_cmd", "rewrite a truncated MCAP (killed run) into a valid file"),
-    "export": ("hil.cli.export_cmd", "write a run's MCAP as BLF, ASC or CSV"),
+    "export": ("hil.cli.export_cmd", "write a run's MCAP as BLF, ASC, MF4 or CSV"),
 }
 
 
