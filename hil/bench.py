@@ -8,6 +8,7 @@ controller is stopped, the bus is shut down and the MCAP file is finished.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import platform
@@ -25,6 +26,8 @@ from typing import Any
 import can
 
 from hil import __version__, rtsetup
+from hil.binding import Binding
+from hil.binding import default as default_binding
 from hil.codec import Codec
 from hil.dut import ControllerProcess
 from hil.errors import ConfigError, ControllerError
@@ -56,6 +59,7 @@ class BenchOptions:
     start_timeout_s: float = 60.0
     reports: bool = True
     progress: Callable[[Snapshot], None] | None = None
+    binding: Binding | None = None  # None: the bench's own ICD (dbc/ebike.binding.toml)
 
 
 @dataclass
@@ -85,13 +89,15 @@ def parse_time_mode(text: str) -> tuple[str, int]:
     return MODE_NAMES[name], scale
 
 
-def _metadata(opts: BenchOptions, codec: Codec) -> dict[str, dict[str, str]]:
+def _metadata(opts: BenchOptions, codec: Codec, binding: Binding) -> dict[str, dict[str, str]]:
     sc = opts.scenario
     return {
         "scenario": {"name": sc.name, "path": str(sc.path), "sha256": sc.sha256,
                      "description": sc.description, "duration_s": repr(sc.duration_s)},
         "dbc": {"path": str(codec.path), "version": codec.dbc_version,
                 "sha256": codec.dbc_sha256},
+        "binding": {"path": str(binding.path),
+                    "sha256": hashlib.sha256(binding.path.read_bytes()).hexdigest()},
         "bench": {"version": __version__, "python": platform.python_version(),
                   "argv": shlex.join(sys.argv)},
         "controller": {"command": opts.controller},
@@ -127,7 +133,8 @@ def run_bench(opts: BenchOptions) -> BenchResult:
 
     sc = opts.scenario
     opts.out_dir.mkdir(parents=True, exist_ok=True)
-    codec = Codec.load()
+    binding = opts.binding if opts.binding is not None else default_binding()
+    codec = Codec.load(binding.dbc_path)
     info = RunInfo(
         scenario=sc.name, time_mode=opts.time_mode, time_scale=opts.time_scale,
         tick_hz=1000.0, duration_s=sc.duration_s, required_gates=sc.required_gates,
@@ -140,8 +147,10 @@ def run_bench(opts: BenchOptions) -> BenchResult:
     sink: LogSink
     if mcap_path is not None:
         attachments = [(codec.path.name, "text/x-dbc", codec.path.read_bytes()),
+                       (binding.path.name, "application/toml", binding.path.read_bytes()),
                        (sc.path.name, "application/toml", sc.text.encode())]
-        sink = ProcessLogSink(mcap_path, metadata=_metadata(opts, codec), attachments=attachments,
+        sink = ProcessLogSink(mcap_path, metadata=_metadata(opts, codec, binding),
+                              attachments=attachments,
                               cpus=cpu_plan.other_cpus if cpu_plan else None)
     else:
         sink = NullLogSink()
@@ -189,7 +198,7 @@ def run_bench(opts: BenchOptions) -> BenchResult:
             opts.bus, codec, stepper, initial_row, cfg, sink, gates, progress=opts.progress,
             dut_alive=(lambda: dut.exit_code() is None) if dut is not None else (lambda: True),
             transport_drops=drop_counter.read if drop_counter is not None else None,
-            dut_pid=dut.pid if dut is not None else None)
+            dut_pid=dut.pid if dut is not None else None, binding=binding)
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous_handlers[sig] = signal.signal(sig, _request_stop)
         try:

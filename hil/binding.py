@@ -9,9 +9,11 @@ clamps to the signal's DBC range.
 
 :func:`load` checks the whole file against its DBC and raises :class:`BindingError`
 (a ``ConfigError``: exit 3) naming the key and the message or signal it could not
-find. What this first version binds is the sensor side; the controller's side (the
-command, the status, the clock echo) and the E2E protection still follow the bench's
-own ICD (``hil/gates/icd.py``, ``hil/codec.py``).
+find. ``hil run --binding`` and ``hil-controller --binding`` use it (the bench's sensor
+frames, the reference controller's law inputs). What this first version binds is the
+sensor side; the message names and IDs, the controller's side (the command, the status,
+the clock echo) and the E2E protection still follow the bench's own ICD
+(``hil/gates/icd.py``, ``hil/codec.py``).
 """
 
 from __future__ import annotations

@@ -34,6 +34,7 @@ from typing import cast
 import can
 import numpy as np
 
+from hil.binding import Binding
 from hil.codec import Codec, Decoded
 from hil.command import CommandTracker
 from hil.dropouts import DropoutPlan
@@ -111,6 +112,7 @@ class Executive:
         clock_ns: Callable[[], int] = time.perf_counter_ns,
         transport_drops: Callable[[], tuple[int, int]] | None = None,
         dut_pid: int | None = None,
+        binding: Binding | None = None,
     ) -> None:
         needs = "period" if config.time_mode == "LOCKSTEP" else "advance"
         if not callable(getattr(stepper, needs, None)):
@@ -126,7 +128,7 @@ class Executive:
         self._read_drops = transport_drops
         self._drops_seen = (0, 0)
         self.schedule = Schedule.from_codec(codec, config.tick_s)
-        self.mapper = SignalMapper(codec, stepper.index)
+        self.mapper = SignalMapper(codec, stepper.index, binding)
         self.columns = PeriodColumns(stepper.index)
         self.counters = Counters()
         self.recorder = Recorder(sink, gates)

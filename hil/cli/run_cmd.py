@@ -42,6 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None,
                    help="output folder for the MCAP, summary.json and reports "
                         "(default: runs/<scenario>-<time>)")
+    p.add_argument("--binding", default=None, metavar="FILE",
+                   help="ICD binding of the controller's DBC (docs/binding.md; default: the "
+                        "bench's own, dbc/ebike.binding.toml); check it with hil dbc --binding")
     p.add_argument("--stop-on-fail", action="store_true", help="end the run at the first FAIL")
     p.add_argument("--quiet", "-q", action="store_true", help="plain progress lines only")
     p.add_argument("--no-log", action="store_true", help="do not write an MCAP (benchmarks)")
@@ -54,6 +57,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from hil import netns
     from hil.bench import BenchOptions, parse_time_mode, run_bench
+    from hil.binding import load as load_binding
     from hil.bus import bus_env, open_bus, resolve_bus_config
     from hil.errors import ConfigError
     from hil.gates import default_thresholds
@@ -61,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
     from hil.scenario import load
 
     scenario = load(args.scenario, known_gates=default_thresholds())
+    binding = load_binding(args.binding) if args.binding is not None else None
     mode, scale = parse_time_mode(args.time_mode or scenario.time_mode +
                                   (f":{scenario.time_scale}" if scenario.time_mode == "scaled"
                                    else ""))
@@ -91,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
             scenario=scenario, controller=args.controller, bus=bus, bus_env=env,
             bus_description=interface, time_mode=mode, time_scale=scale, out_dir=out_dir,
             log_enabled=not args.no_log, stop_on_fail=args.stop_on_fail,
-            start_timeout_s=args.start_timeout, reports=not args.no_report, progress=progress)
+            start_timeout_s=args.start_timeout, reports=not args.no_report, progress=progress,
+            binding=binding)
         print(f"hil run: {scenario.name} ({scenario.duration_s:.0f} s, {mode}"
               f"{f' x{scale}' if mode == 'SCALED' else ''}) controller: {args.controller} "
               f"bus: {env.get('CAN_INTERFACE')}:{env.get('CAN_CHANNEL')} -> {out_dir}",

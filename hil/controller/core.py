@@ -9,6 +9,10 @@ base of the current mode. Per step:
     case_temp_k = MotorCaseTemp of the newest valid BENCH_Motor + 273.15   (degC -> K)
     law         = control.law.step(params, state, speed_kmh, torque_nm, case_temp_k, numpy)
 
+(those signal names and units are the default binding's: with ``--binding`` the law's
+inputs come from the signals the binding names, converted to these units; see
+:func:`readouts`).
+
 RunState IDLE or PAUSED: AssistState INIT, IqRequest 0 (the law is not stepped).
 RUNNING: the law's command, unless the sensor monitor reports a fault; then
 AssistState FAULT and IqRequest 0 (the law keeps running on the held values so
@@ -24,9 +28,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from control import law
+from hil.binding import Binding
+from hil.binding import default as default_binding
 from hil.controller.faults import ControllerOptions
 from hil.controller.sensors import FAULT_E2E_ERROR, FAULT_NONE, SensorMonitor
-from hil.units import ZERO_C_K
+from hil.errors import ConfigError
+from hil.units import ZERO_C_K, conversion
 
 logger = logging.getLogger(__name__)
 
@@ -82,11 +89,56 @@ class FrameCounts:
             self.bad[name] = self.bad.get(name, 0) + 1
 
 
+@dataclass(frozen=True)
+class Readout:
+    """A sensed value the law reads: ``signal value * scale + offset``, in the law's unit."""
+
+    attribute: str  # the SensorValues field
+    message: str
+    signal: str
+    scale: float
+    offset: float
+
+
+LAW_INPUTS = (("speed_kmh", "wheel_speed", "km/h"), ("pedal_torque_nm", "pedal_torque", "Nm"),
+              ("case_temp_k", "case_temp", "K"))
+"""(SensorValues field, binding quantity, the law's unit) of every value the law reads."""
+
+
+def readouts(binding: Binding) -> tuple[Readout, ...]:
+    """Where a binding puts the law's inputs, and the conversion to the law's units.
+
+    The reference controller reads the same binding as the bench (``--binding``), so it
+    speaks any DBC the bench can be bound to. This version supervises the ICD's own
+    sensor messages (:data:`SENSOR_MESSAGES`): the signals may be renamed, rescaled and in
+    other units, the messages not yet.
+    """
+    bound = {s.quantity: s for s in binding.sensors}
+    out = []
+    for attribute, quantity, unit in LAW_INPUTS:
+        s = bound.get(quantity)
+        if s is None:
+            raise ConfigError(f"binding {binding.path}: sensors.{quantity}: the reference "
+                              "controller needs it")
+        if s.message not in SENSOR_MESSAGES:
+            raise ConfigError(f"binding {binding.path}: sensors.{quantity}: the reference "
+                              f"controller supervises {', '.join(SENSOR_MESSAGES)}, not "
+                              f"{s.message}")
+        scale, offset = conversion(s.unit, unit)
+        out.append(Readout(attribute, s.message, s.signal, scale, offset))
+    return tuple(out)
+
+
 class ControllerCore:
     """Sensor supervision plus the shared assist law, one step per control period."""
 
-    def __init__(self, options: ControllerOptions, *, sensor_cycle_ms: float = 10.0) -> None:
+    def __init__(self, options: ControllerOptions, *, sensor_cycle_ms: float = 10.0,
+                 inputs: tuple[Readout, ...] | None = None) -> None:
         self.options = options
+        self.inputs = inputs if inputs is not None else readouts(default_binding())
+        self._inputs: dict[str, list[Readout]] = {}
+        for r in self.inputs:
+            self._inputs.setdefault(r.message, []).append(r)
         self.monitor = SensorMonitor(SENSOR_MESSAGES, cycle_ms=sensor_cycle_ms,
                                      ignore_timeout=options.ignore_sensor_timeout)
         self.values = SensorValues()
@@ -131,12 +183,8 @@ class ControllerCore:
         self._pending.clear()
 
     def _apply(self, message: str, signals: Mapping[str, float]) -> None:
-        if message == "BENCH_Wheel":
-            self.values.speed_kmh = float(signals["WheelSpeed"])
-        elif message == "BENCH_Pedal":
-            self.values.pedal_torque_nm = float(signals["PedalTorque"])
-        elif message == "BENCH_Motor":
-            self.values.case_temp_k = float(signals["MotorCaseTemp"]) + ZERO_C_K
+        for r in self._inputs.get(message, ()):
+            setattr(self.values, r.attribute, float(signals[r.signal]) * r.scale + r.offset)
 
     def rebase(self, now_ms: float) -> None:
         """The time base changed (a switch between REALTIME and a clock-slaved mode).

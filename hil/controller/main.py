@@ -23,6 +23,7 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
+from pathlib import Path
 from types import FrameType
 
 from hil import __version__
@@ -60,7 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--fault", metavar="NAME[=VALUE]", type=_fault_arg, action="append",
                         default=[], help="run a fault variant (repeatable; see below)")
     parser.add_argument("--dbc", metavar="PATH", default=None,
-                        help="CAN database (default: the bench's dbc/ebike.dbc)")
+                        help="CAN database (default: the bench's dbc/ebike.dbc, or the "
+                             "binding's)")
+    parser.add_argument("--binding", metavar="FILE", default=None,
+                        help="ICD binding (docs/binding.md): the DBC it names, and where the "
+                             "law's inputs are (default: the bench's own ICD)")
     parser.add_argument("--log-level", default="WARNING",
                         choices=["DEBUG", "INFO", "WARNING", "ERROR"],
                         help="log level on stderr (default WARNING)")
@@ -81,12 +86,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
     try:
+        from hil.binding import load as load_binding
         from hil.bus import open_bus
         from hil.codec import Codec
         from hil.controller.runtime import run_controller
 
         options = ControllerOptions.from_faults(args.fault)
-        codec = Codec.load(args.dbc)
+        binding = load_binding(args.binding) if args.binding is not None else None
+        if binding is not None and args.dbc is not None and \
+                Path(args.dbc).resolve() != binding.dbc_path:
+            raise ConfigError(f"--dbc {args.dbc} is not the binding's DBC ({binding.dbc_path})")
+        codec = Codec.load(args.dbc if binding is None else binding.dbc_path)
         bus = open_bus()  # no flags: CAN_INTERFACE/CAN_CHANNEL/CAN_CONFIG, then config files
     except ConfigError as exc:
         logger.error("%s", exc)
@@ -95,7 +105,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ", ".join(str(f) for f in options.faults) or "none", bus.channel_info)
     try:
         with bus:
-            summary = run_controller(bus, options, stop, codec=codec)
+            summary = run_controller(bus, options, stop, codec=codec, binding=binding)
     except HilError as exc:
         logger.error("%s", exc)
         return EXIT_RUNTIME

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import can
 
+from hil.binding import Binding
 from hil.codec import Codec, Decoded
 from hil.controller.core import (
     RUN_IDLE,
@@ -38,9 +39,10 @@ from hil.controller.core import (
     SENSOR_MESSAGES,
     ControllerCore,
     FrameCounts,
+    readouts,
 )
 from hil.controller.faults import ControllerOptions
-from hil.errors import CodecError, ControllerError
+from hil.errors import CodecError, ConfigError, ControllerError
 
 logger = logging.getLogger(__name__)
 
@@ -100,6 +102,7 @@ class ControllerLoop:
         stop_event: threading.Event,
         codec: Codec,
         clock_ns: Callable[[], int] = time.monotonic_ns,
+        binding: Binding | None = None,
     ) -> None:
         self.bus = bus
         self.options = options
@@ -110,7 +113,15 @@ class ControllerLoop:
         self.clock_cycle_ms = float(codec.cycle_time_ms(CLOCK))
         self.status_every = max(1, codec.cycle_time_ms(STATUS) // codec.cycle_time_ms(COMMAND))
         sensor_cycle_ms = float(max(codec.cycle_time_ms(m) for m in SENSOR_MESSAGES))
-        self.core = ControllerCore(options, sensor_cycle_ms=sensor_cycle_ms)
+        self.core = ControllerCore(options, sensor_cycle_ms=sensor_cycle_ms,
+                                   inputs=readouts(binding) if binding is not None else None)
+        for r in self.core.inputs:  # a DBC without the law's inputs: say so before any frame
+            try:
+                codec.db.get_message_by_name(r.message).get_signal_by_name(r.signal)
+            except KeyError:
+                raise ConfigError(
+                    f"{codec.path.name} has no signal {r.message}.{r.signal} (the law's "
+                    f"{r.attribute}): give the binding of this DBC (--binding FILE)") from None
         self.summary = RunSummary(sensors=self.core.counts)
         self.clock = _Clock()
         self.seen_clock = False
@@ -331,14 +342,18 @@ def run_controller(
     *,
     codec: Codec | None = None,
     clock_ns: Callable[[], int] = time.monotonic_ns,
+    binding: Binding | None = None,
 ) -> RunSummary:
     """Run the reference controller on ``bus`` until RunState STOPPED or ``stop_event``.
 
-    ``codec`` defaults to a fresh :meth:`Codec.load` (the controller needs its own:
-    a Codec keeps per-message counters and is not thread-safe).
+    ``codec`` defaults to a fresh :meth:`Codec.load` of the binding's DBC (the controller
+    needs its own: a Codec keeps per-message counters and is not thread-safe);
+    ``binding`` (default: the bench's own ICD) says where the law's inputs are.
     """
+    if codec is None:
+        codec = Codec.load(binding.dbc_path if binding is not None else None)
     loop = ControllerLoop(bus, options or ControllerOptions(), stop_event or threading.Event(),
-                          codec or Codec.load(), clock_ns)
+                          codec, clock_ns, binding)
     summary = loop.run()
     logger.info("controller done (%s): %d clocks, %d commands, %d status, bad sensor frames %s",
                 summary.stop_reason, summary.clocks, summary.commands_sent, summary.status_sent,
