@@ -7,6 +7,8 @@ user-mode Linux kernel when this kernel has no CAN). Shown here:
   while ``candump -L vcan0`` records the whole run, and ``cantools decode`` with our
   DBC decodes every bench and controller frame of that log;
 - a fault variant (``over-cap``) FAILS its gate there too;
+- a controller DBC with its own sensor signals (``examples/customer_sensors``), bound on
+  both sides, PASSES ``reference_cycle`` there, its frames decoded by cantools;
 - ``cansend`` injects, during a run, a frame with a bad CRC, one with a wrong DLC and
   one with an unknown ID: the run goes on, and each shows in the bench's figures and in
   the MCAP.
@@ -24,6 +26,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import cantools
 import pytest
 from conftest import FILES, REPO
 
@@ -138,3 +141,32 @@ def test_cansend_injections_are_counted_and_logged(tmp_path: Path) -> None:
     assert (0x7A5, "UNKNOWN_ID") in seen
     assert (0x202, "WRONG_DLC") in seen
     assert (0x111, "BAD_CRC") in seen
+
+
+def test_a_customer_binding_passes_over_vcan(tmp_path: Path) -> None:
+    """examples/customer_sensors over real SocketCAN: both sides bound, the frames on vcan0
+    carry the customer's signals (candump's log decoded by cantools with customer.dbc)."""
+    candump = needs("candump")
+    binding = REPO / "examples" / "customer_sensors" / "customer.binding.toml"
+    argv = run_argv("reference_cycle", tmp_path / "run")
+    argv[argv.index("--controller") + 1] = f"{CONTROLLER} --binding {binding}"
+    argv += ["--binding", str(binding)]
+    log_path = tmp_path / "candump.log"
+    with open(log_path, "w") as log_file:
+        dump = subprocess.Popen([candump, "-L", "vcan0"], stdout=log_file,
+                                stderr=subprocess.PIPE)
+        try:
+            time.sleep(0.5)
+            proc = subprocess.run(argv, capture_output=True, text=True, timeout=1800)
+        finally:
+            time.sleep(0.3)
+            dump.send_signal(signal.SIGINT)
+            dump.wait(timeout=10)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert summary(tmp_path / "run")["verdict"] == "PASS"
+    db = cantools.database.load_file(str(binding.parent / "customer.dbc"))
+    wheel = [line for line in log_path.read_text().splitlines() if " vcan0 200#" in line]
+    assert len(wheel) > 5000
+    frame = bytes.fromhex(wheel[len(wheel) // 2].split("#")[1])
+    decoded = db.decode_message(0x200, frame)
+    assert "VehicleSpeed" in decoded and 0.0 < decoded["VehicleSpeed"] < 12.0  # m/s
