@@ -66,3 +66,15 @@ def test_installed_hil_dbc_command() -> None:
                          capture_output=True, text=True, timeout=120, check=True).stdout
     assert "BENCH_Clock" in out and "start|len" not in out
     assert out.splitlines()[-2].split()[-1] == _expected_total_percent()
+
+
+def test_a_reader_that_stops_early_gets_no_traceback() -> None:
+    """``hil dbc | head``: the pipe closes under the table; exit 141 (SIGPIPE's), no traceback."""
+    exe = shutil.which("hil")
+    argv = [exe] if exe else [sys.executable, "-m", "hil.cli.main"]
+    proc = subprocess.Popen([*argv, "dbc"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # before the first line: the write hits a closed pipe
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
