@@ -55,20 +55,24 @@ def summary(out: Path) -> dict[str, Any]:
     return json.loads((out / "summary.json").read_text())
 
 
-def test_reference_cycle_passes_on_vcan_and_candump_log_decodes(tmp_path: Path) -> None:
+def run_recorded(argv: list[str], log_path: Path) -> subprocess.CompletedProcess[str]:
+    """Run ``argv`` while ``candump -L vcan0`` records the bus into ``log_path``."""
     candump = needs("candump")
-    log_path = tmp_path / "candump.log"
     with open(log_path, "w") as log_file:
         dump = subprocess.Popen([candump, "-L", "vcan0"], stdout=log_file,
                                 stderr=subprocess.PIPE)
         try:
             time.sleep(0.5)
-            proc = subprocess.run(run_argv("reference_cycle", tmp_path / "run"),
-                                  capture_output=True, text=True, timeout=1800)
+            return subprocess.run(argv, capture_output=True, text=True, timeout=1800)
         finally:
             time.sleep(0.3)
             dump.send_signal(signal.SIGINT)
             dump.wait(timeout=10)
+
+
+def test_reference_cycle_passes_on_vcan_and_candump_log_decodes(tmp_path: Path) -> None:
+    log_path = tmp_path / "candump.log"
+    proc = run_recorded(run_argv("reference_cycle", tmp_path / "run"), log_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     s = summary(tmp_path / "run")
     assert s["verdict"] == "PASS"
@@ -146,22 +150,12 @@ def test_cansend_injections_are_counted_and_logged(tmp_path: Path) -> None:
 def test_a_customer_binding_passes_over_vcan(tmp_path: Path) -> None:
     """examples/customer_sensors over real SocketCAN: both sides bound, the frames on vcan0
     carry the customer's signals (candump's log decoded by cantools with customer.dbc)."""
-    candump = needs("candump")
     binding = REPO / "examples" / "customer_sensors" / "customer.binding.toml"
     argv = run_argv("reference_cycle", tmp_path / "run")
     argv[argv.index("--controller") + 1] = f"{CONTROLLER} --binding {binding}"
     argv += ["--binding", str(binding)]
     log_path = tmp_path / "candump.log"
-    with open(log_path, "w") as log_file:
-        dump = subprocess.Popen([candump, "-L", "vcan0"], stdout=log_file,
-                                stderr=subprocess.PIPE)
-        try:
-            time.sleep(0.5)
-            proc = subprocess.run(argv, capture_output=True, text=True, timeout=1800)
-        finally:
-            time.sleep(0.3)
-            dump.send_signal(signal.SIGINT)
-            dump.wait(timeout=10)
+    proc = run_recorded(argv, log_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert summary(tmp_path / "run")["verdict"] == "PASS"
     db = cantools.database.load_file(str(binding.parent / "customer.dbc"))
