@@ -1,13 +1,15 @@
 """The bench's CAN codec: the DBC through cantools, plus E2E protection.
 
-``Codec.load()`` loads ``dbc/ebike.dbc`` with cantools in strict mode and
-checks the E2E conventions of the ICD (every message: 8 bytes, an 11-bit ID,
-``<Msg>_CRC`` at 0|8 and ``<Msg>_Counter`` at 8|4, the message attributes
-``GenMsgCycleTime`` and ``E2EDataId``). The Data ID is also copied into
-cantools' AUTOSAR E2E properties of each message (``msg.autosar.e2e``;
-profile 2, the same Data ID for all 16 counter values), which cantools' DBC
-parser cannot fill, so ``cantools.autosar.check_profile2_crc(data, msg)``
-works on the loaded database too.
+``Codec.load()`` loads a DBC (default ``dbc/ebike.dbc``) with cantools in strict
+mode. Every message needs a ``GenMsgCycleTime``; its E2E protection
+(:class:`hil.protection.Protection`) is the one a binding gives, or else the one its
+DBC says (:func:`hil.protection.from_dbc`: the ICD's AUTOSAR profile 2 with
+``<Msg>_CRC`` at 0|8, ``<Msg>_Counter`` at 8|4 and the ``E2EDataId`` attribute).
+For a profile-2 message the Data ID is also copied into cantools' AUTOSAR E2E
+properties (``msg.autosar.e2e``; the same Data ID for all 16 counter values), which
+cantools' DBC parser cannot fill, so ``cantools.autosar.check_profile2_crc(data, msg)``
+works on the loaded database too. Standard (11-bit) and extended (29-bit) IDs,
+Intel and Motorola signals and frames of 1 to 8 bytes are supported (classical CAN).
 
 ``encode`` packs a message by name with its own TX alive counter and a fresh
 CRC; ``decode`` never raises and reports every problem of a received frame as
@@ -36,37 +38,29 @@ from cantools.database.can import Message as DbcMessage
 from cantools.database.can.formats.arxml.end_to_end_properties import AutosarEnd2EndProperties
 from cantools.database.can.formats.arxml.message_specifics import AutosarMessageSpecifics
 
-from hil.e2e import (
-    COUNTER_MASK,
-    PROTECTED_PAYLOAD_BYTES,
-    CounterCheck,
-    RxCounters,
-    counter_of,
-    profile2_crc,
-)
+from hil.e2e import CounterCheck, RxCounters
 from hil.errors import CodecError, DbcError
 from hil.fastpack import FastMessage, compile_message
+from hil.protection import Protection, from_dbc
 from hil.resources import default_dbc_path
 
 log = logging.getLogger(__name__)
 
 CYCLE_TIME_ATTRIBUTE = "GenMsgCycleTime"
-DATA_ID_ATTRIBUTE = "E2EDataId"
 MAX_STANDARD_ID = 0x7FF
-
-
+MAX_CLASSICAL_BYTES = 8
 
 
 class FrameError(enum.Enum):
     """What can be wrong with a received frame."""
 
     UNKNOWN_ID = "unknown_id"  # 11-bit ID not in the DBC
-    WRONG_DLC = "wrong_dlc"  # DLC or payload length is not the DBC's 8
+    WRONG_DLC = "wrong_dlc"  # DLC or payload length is not the DBC's
     BAD_CRC = "bad_crc"  # E2E CRC-8 does not match
     REPEATED_COUNTER = "repeated_counter"  # alive counter same as the previous frame of this ID
     SKIPPED_COUNTER = "skipped_counter"  # alive counter jumped by more than one
     OUT_OF_RANGE = "out_of_range"  # a signal outside its DBC [min|max]
-    EXTENDED_ID = "extended_id"  # 29-bit frame: the ICD has none
+    EXTENDED_ID = "extended_id"  # 29-bit frame whose ID the DBC does not have
     ERROR_FRAME = "error_frame"  # a CAN error frame
     REMOTE_FRAME = "remote_frame"  # an RTR frame: the ICD has none
 
@@ -108,13 +102,17 @@ class _Spec:
     message: DbcMessage
     name: str
     frame_id: int
-    data_id: int
+    extended: bool
+    length: int
     cycle_time_ms: int
-    crc_signal: str
-    counter_signal: str
+    protection: Protection
     payload_ranges: tuple[_SignalRange, ...]  # every signal except CRC and counter
     all_ranges: tuple[_SignalRange, ...]
     fast: FastMessage | None  # compiled packer (hil.fastpack), None: cantools packs it
+
+    @property
+    def data_id(self) -> int:
+        return self.protection.data_id if self.protection.data_id is not None else -1
 
 
 def _sha256(path: Path) -> str:
@@ -149,54 +147,36 @@ def _attribute_int(message: DbcMessage, attribute: str, path: Path) -> int:
                        f"{attr.value!r}, not an integer") from exc
 
 
-def _check_e2e_signal(message: DbcMessage, name: str, start: int, length: int,
-                      path: Path) -> None:
-    try:
-        signal = message.get_signal_by_name(name)
-    except KeyError as exc:
-        raise DbcError(f"{path}: message {message.name} has no E2E signal {name} "
-                       f"({start}|{length}@1+)") from exc
-    if (signal.start, signal.length, signal.byte_order, signal.is_signed,
-            float(signal.scale), float(signal.offset)) != (
-            start, length, "little_endian", False, 1.0, 0.0):
-        raise DbcError(f"{path}: message {message.name}: E2E signal {name} must be "
-                       f"{start}|{length}@1+ (1,0), found {signal.start}|{signal.length}")
-
-
-def _make_spec(message: DbcMessage, path: Path) -> _Spec:
-    if message.is_extended_frame or message.frame_id > MAX_STANDARD_ID:
-        raise DbcError(f"{path}: message {message.name} has a 29-bit ID "
-                       f"0x{message.frame_id:X}; the ICD is CAN 2.0A (11-bit)")
-    if message.length != PROTECTED_PAYLOAD_BYTES or message.is_fd:
-        raise DbcError(f"{path}: message {message.name} has {message.length} bytes; the ICD "
-                       f"uses classical 8-byte frames")
-    crc_signal = f"{message.name}_CRC"
-    counter_signal = f"{message.name}_Counter"
-    _check_e2e_signal(message, crc_signal, 0, 8, path)
-    _check_e2e_signal(message, counter_signal, 8, 4, path)
+def _make_spec(message: DbcMessage, path: Path, protection: Protection | None) -> _Spec:
+    if message.is_fd or not 1 <= message.length <= MAX_CLASSICAL_BYTES:
+        raise DbcError(f"{path}: message {message.name} has {message.length} bytes"
+                       f"{' (CAN FD)' if message.is_fd else ''}; the bench speaks classical "
+                       "CAN (1 to 8 bytes)")
+    if not message.is_extended_frame and message.frame_id > MAX_STANDARD_ID:
+        raise DbcError(f"{path}: message {message.name}: ID 0x{message.frame_id:X} does not "
+                       "fit 11 bits and the DBC does not mark it extended")
+    prot = protection if protection is not None else from_dbc(message, str(path))
     cycle_time_ms = _attribute_int(message, CYCLE_TIME_ATTRIBUTE, path)
     if cycle_time_ms <= 0:
         raise DbcError(f"{path}: message {message.name}: {CYCLE_TIME_ATTRIBUTE} is "
                        f"{cycle_time_ms} ms; every ICD message is cyclic")
-    data_id = _attribute_int(message, DATA_ID_ATTRIBUTE, path)
-    if not 0 <= data_id <= 0xFF:
-        raise DbcError(f"{path}: message {message.name}: {DATA_ID_ATTRIBUTE} {data_id} is "
-                       f"not one byte")
-    # cantools' DBC parser has no AUTOSAR section: give it the E2E properties ourselves
-    e2e = AutosarEnd2EndProperties()
-    e2e.category = "Profile2"
-    e2e.data_ids = [data_id] * 16
-    e2e.payload_length = PROTECTED_PAYLOAD_BYTES
-    specifics = message.autosar or AutosarMessageSpecifics()
-    specifics.e2e = e2e
-    message.autosar = specifics
+    if prot.profile == "autosar_p2":
+        # cantools' DBC parser has no AUTOSAR section: give it the E2E properties ourselves
+        e2e = AutosarEnd2EndProperties()
+        e2e.category = "Profile2"
+        e2e.data_ids = [prot.data_id or 0] * 16
+        e2e.payload_length = message.length
+        specifics = message.autosar or AutosarMessageSpecifics()
+        specifics.e2e = e2e
+        message.autosar = specifics
     all_ranges = tuple(_signal_range(message, s.name) for s in message.signals)
-    payload_ranges = tuple(r for r in all_ranges if r.name not in (crc_signal, counter_signal))
+    e2e_signals = (prot.crc_signal, prot.counter_signal)
+    payload_ranges = tuple(r for r in all_ranges if r.name not in e2e_signals)
     return _Spec(message=message, name=message.name, frame_id=message.frame_id,
-                 data_id=data_id, cycle_time_ms=cycle_time_ms, crc_signal=crc_signal,
-                 counter_signal=counter_signal, payload_ranges=payload_ranges,
-                 all_ranges=all_ranges, fast=compile_message(
-                     message, counter_signal=counter_signal, crc_signal=crc_signal,
+                 extended=bool(message.is_extended_frame), length=message.length,
+                 cycle_time_ms=cycle_time_ms, protection=prot,
+                 payload_ranges=payload_ranges, all_ranges=all_ranges, fast=compile_message(
+                     message, counter_signal=prot.counter_signal, crc_signal=prot.crc_signal,
                      ranges={r.name: (r.minimum - r.tolerance, r.maximum + r.tolerance)
                              for r in payload_ranges}))
 
@@ -204,7 +184,8 @@ def _make_spec(message: DbcMessage, path: Path) -> _Spec:
 class Codec:
     """Encode and decode the bench bus's frames (see the module docstring)."""
 
-    def __init__(self, db: Database, path: Path, dbc_sha256: str) -> None:
+    def __init__(self, db: Database, path: Path, dbc_sha256: str,
+                 protections: Mapping[str, Protection] | None = None) -> None:
         self.db = db
         self.path = path
         self.dbc_sha256 = dbc_sha256
@@ -213,15 +194,25 @@ class Codec:
         self.dbc_version: str = db.version
         if not db.messages:
             raise DbcError(f"{path}: the DBC defines no messages")
-        specs = [_make_spec(m, path) for m in db.messages]
+        given = dict(protections or {})
+        specs = [_make_spec(m, path, given.pop(m.name, None)) for m in db.messages]
+        if given:
+            raise DbcError(f"{path}: E2E protection given for message(s) not in the DBC: "
+                           f"{', '.join(sorted(given))}")
         self._by_name: dict[str, _Spec] = {s.name: s for s in specs}
-        self._by_id: dict[int, _Spec] = {s.frame_id: s for s in specs}
+        self._by_key: dict[tuple[int, bool], _Spec] = {(s.frame_id, s.extended): s
+                                                        for s in specs}
         self._tx_counter: dict[str, int] = {s.name: 0 for s in specs}
         self._rx = RxCounters()
 
     @classmethod
-    def load(cls, path: str | Path | None = None) -> Codec:
-        """Load a DBC (default: :func:`default_dbc_path`) strictly; DbcError if it is unusable."""
+    def load(cls, path: str | Path | None = None,
+             protections: Mapping[str, Protection] | None = None) -> Codec:
+        """Load a DBC (default: :func:`default_dbc_path`) strictly; DbcError if it is unusable.
+
+        ``protections`` (message name -> :class:`Protection`, from a binding) replace what
+        the DBC says for those messages.
+        """
         dbc_path = Path(path) if path is not None else default_dbc_path()
         if not dbc_path.is_file():
             hint = (" (the bench finds its DBC next to the hil package: install the project "
@@ -235,7 +226,7 @@ class Codec:
             raise DbcError(f"{dbc_path}: not a valid DBC: {exc}") from exc
         if not isinstance(db, Database):
             raise DbcError(f"{dbc_path}: not a CAN database")
-        return cls(db, dbc_path, _sha256(dbc_path))
+        return cls(db, dbc_path, _sha256(dbc_path), protections)
 
     # --- look-ups ---------------------------------------------------------------------
 
@@ -258,28 +249,49 @@ class Codec:
     def frame_id(self, name: str) -> int:
         return self._spec(name).frame_id
 
+    def is_extended(self, name: str) -> bool:
+        """Whether the message has a 29-bit ID."""
+        return self._spec(name).extended
+
     def cycle_time_ms(self, name: str) -> int:
         """The message's ``GenMsgCycleTime`` in ms."""
         return self._spec(name).cycle_time_ms
 
     def data_id(self, name: str) -> int:
-        """The message's E2E Data ID (``E2EDataId`` attribute)."""
+        """The message's E2E Data ID (-1 when its protection has none)."""
         return self._spec(name).data_id
+
+    def protection(self, name: str) -> Protection:
+        """The message's E2E protection."""
+        return self._spec(name).protection
+
+    def counter_in(self, name: str, payload: bytes | bytearray) -> int | None:
+        """The alive counter in a payload of message ``name`` (None: it has no counter)."""
+        spec = self._spec(name)
+        counter = spec.protection.counter_signal
+        if counter is None:
+            return None
+        fast = spec.fast
+        if fast is not None and fast.counter_shift >= 0:
+            return (int.from_bytes(payload, "little") >> fast.counter_shift) & fast.counter_mask
+        raw = spec.message.decode(bytes(payload), decode_choices=False, scaling=False)
+        return int(raw[counter])  # type: ignore[call-overload,arg-type]
 
     # --- transmit ---------------------------------------------------------------------
 
     def encode(self, name: str, signals: Mapping[str, float], *, counter: int | None = None,
                crc_override: int | None = None) -> can.Message:
-        """Pack message ``name`` with E2E protection into a classical 11-bit, 8-byte frame.
+        """Pack message ``name`` with its E2E protection into a classical CAN frame.
 
-        ``signals`` must hold every signal except ``<name>_CRC`` and ``<name>_Counter``.
-        The counter is the message's own TX alive counter (0 first, +1 mod 16 per
-        successful call) unless ``counter`` is given (then the sequence is not advanced);
-        ``crc_override`` replaces the computed CRC byte (fault injection).
+        ``signals`` must hold every signal except the message's CRC and counter signals.
+        The counter is the message's own TX alive counter (0 first, +1 per successful
+        call, modulo the counter's range) unless ``counter`` is given (then the sequence
+        is not advanced); ``crc_override`` replaces the computed CRC byte (fault injection).
         Raises CodecError on an unknown name, a missing, extra or non-finite signal, a
         value outside its DBC range, or a bad counter/CRC override.
         """
         spec = self._spec(name)
+        prot = spec.protection
         fast = spec.fast
         if fast is not None and crc_override is None and counter is None:
             # the hot path: one loop checks and packs; anything odd falls through to the
@@ -287,10 +299,11 @@ class Codec:
             tx_counter = self._tx_counter[name]
             packed = fast.pack_checked(signals, tx_counter)
             if packed is not None:
-                self._tx_counter[name] = (tx_counter + 1) & COUNTER_MASK
-                packed[0] = profile2_crc(packed, spec.data_id)
-                return can.Message(arbitration_id=spec.frame_id, is_extended_id=False, dlc=8,
-                                   data=packed, check=False)
+                self._tx_counter[name] = (tx_counter + 1) % prot.counter_modulus
+                if prot.crc_signal is not None:
+                    packed[prot.crc_byte] = prot.crc(packed)
+                return can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.extended,
+                                   dlc=spec.length, data=packed, check=False)
         data: dict[str, float] = {}
         for rng in spec.payload_ranges:
             try:
@@ -306,26 +319,33 @@ class Codec:
             data[rng.name] = value
         if len(signals) != len(data):
             extra = sorted(set(signals) - set(data))
-            raise CodecError(f"{name}: unknown signal(s) {', '.join(extra)} (the codec fills "
-                             f"{spec.counter_signal} and {spec.crc_signal} itself)")
-        if crc_override is not None and (not isinstance(crc_override, int)
+            filled = [s for s in (prot.counter_signal, prot.crc_signal) if s]
+            raise CodecError(f"{name}: unknown signal(s) {', '.join(extra)}"
+                             + (f" (the codec fills {' and '.join(filled)} itself)"
+                                if filled else ""))
+        if crc_override is not None and (prot.crc_signal is None
+                                         or not isinstance(crc_override, int)
                                          or not 0 <= crc_override <= 0xFF):
-            raise CodecError(f"{name}: crc_override {crc_override!r} is not one byte")
-        if counter is None:  # advance only once everything has been checked
-            tx_counter = self._tx_counter[name]
-            self._tx_counter[name] = (tx_counter + 1) & COUNTER_MASK
-        else:
-            if not isinstance(counter, int) or not 0 <= counter <= COUNTER_MASK:
-                raise CodecError(f"{name}: counter {counter!r} is not in 0..{COUNTER_MASK}")
-            tx_counter = counter
-        data[spec.counter_signal] = tx_counter
-        data[spec.crc_signal] = 0
+            raise CodecError(f"{name}: crc_override {crc_override!r} is not one byte"
+                             if prot.crc_signal else f"{name} has no CRC to override")
+        if prot.counter_signal is not None:
+            modulus = prot.counter_modulus
+            if counter is None:  # advance only once everything has been checked
+                tx_counter = self._tx_counter[name]
+                self._tx_counter[name] = (tx_counter + 1) % modulus
+            else:
+                if not isinstance(counter, int) or not 0 <= counter < modulus:
+                    raise CodecError(f"{name}: counter {counter!r} is not in 0..{modulus - 1}")
+                tx_counter = counter
+            data[prot.counter_signal] = tx_counter
+        if prot.crc_signal is not None:
+            data[prot.crc_signal] = 0
         payload = spec.fast.pack(data) if spec.fast is not None else bytearray(
             spec.message.encode(data, scaling=True, padding=False, strict=False))
-        payload[0] = profile2_crc(payload, spec.data_id) if crc_override is None \
-            else crc_override
-        return can.Message(arbitration_id=spec.frame_id, is_extended_id=False, dlc=8,
-                           data=payload, check=False)
+        if prot.crc_signal is not None:
+            payload[prot.crc_byte] = prot.crc(payload) if crc_override is None else crc_override
+        return can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.extended,
+                           dlc=spec.length, data=payload, check=False)
 
     def reset_tx(self) -> None:
         """Restart every TX alive counter at 0."""
@@ -342,27 +362,27 @@ class Codec:
         except Exception:
             log.exception("unexpected failure decoding a frame: %r", msg)
             arbitration_id = getattr(msg, "arbitration_id", -1)
-            known = isinstance(arbitration_id, int) and arbitration_id in self._by_id
-            spec = self._by_id.get(arbitration_id) if known else None
+            extended = bool(getattr(msg, "is_extended_id", False))
+            spec = self._by_key.get((arbitration_id, extended)) \
+                if isinstance(arbitration_id, int) else None
             return Decoded(arbitration_id if isinstance(arbitration_id, int) else -1,
                            spec.name if spec else None, None,
-                           (FrameError.WRONG_DLC if known else FrameError.UNKNOWN_ID,))
+                           (FrameError.WRONG_DLC if spec else FrameError.UNKNOWN_ID,))
 
     def _decode(self, msg: can.Message) -> Decoded:
         arbitration_id = msg.arbitration_id
         if msg.is_error_frame:
             return Decoded(arbitration_id, None, None, (FrameError.ERROR_FRAME,))
-        if msg.is_extended_id:
-            return Decoded(arbitration_id, None, None, (FrameError.EXTENDED_ID,))
-        spec = self._by_id.get(arbitration_id)
-        name = spec.name if spec is not None else None
+        spec = self._by_key.get((arbitration_id, bool(msg.is_extended_id)))
+        if spec is None:
+            return Decoded(arbitration_id, None, None, (
+                FrameError.EXTENDED_ID if msg.is_extended_id else FrameError.UNKNOWN_ID,))
+        name = spec.name
         if msg.is_remote_frame:
             return Decoded(arbitration_id, name, None, (FrameError.REMOTE_FRAME,))
-        if spec is None:
-            return Decoded(arbitration_id, None, None, (FrameError.UNKNOWN_ID,))
         data = msg.data
-        if msg.dlc != PROTECTED_PAYLOAD_BYTES or data is None \
-                or len(data) != PROTECTED_PAYLOAD_BYTES:
+        length = spec.length
+        if msg.dlc != length or data is None or len(data) != length:
             return Decoded(arbitration_id, name, None, (FrameError.WRONG_DLC,))
         payload = bytes(data)
         signals: dict[str, float] = spec.fast.unpack(payload) if spec.fast is not None \
@@ -370,10 +390,12 @@ class Codec:
                                      scaling=True)  # type: ignore[assignment]
         errors: list[FrameError] = []
         skipped = 0
-        if payload[0] != profile2_crc(payload, spec.data_id):
+        prot = spec.protection
+        if prot.crc_signal is not None and payload[prot.crc_byte] != prot.crc(payload):
             errors.append(FrameError.BAD_CRC)
-        else:
-            outcome, skipped = self._rx.check(arbitration_id, counter_of(payload))
+        elif prot.counter_signal is not None:
+            outcome, skipped = self._rx.check(arbitration_id, int(signals[prot.counter_signal]),
+                                              prot.counter_modulus)
             if outcome is CounterCheck.REPEATED:
                 errors.append(FrameError.REPEATED_COUNTER)
             elif outcome is CounterCheck.SKIPPED:

@@ -84,17 +84,19 @@ class RxCounters:
     def __init__(self) -> None:
         self._last: dict[int, int] = {}
 
-    def check(self, arbitration_id: int, counter: int) -> tuple[CounterCheck, int]:
+    def check(self, arbitration_id: int, counter: int, modulus: int = COUNTER_MODULUS
+              ) -> tuple[CounterCheck, int]:
         """Check ``counter`` against the last one seen for this ID and remember it.
 
-        Returns the outcome and how many counter values were skipped (0 unless SKIPPED).
+        ``modulus`` is the counter's range (16 for the ICD's 4-bit counter). Returns the
+        outcome and how many counter values were skipped (0 unless SKIPPED).
         """
-        counter &= COUNTER_MASK
+        counter %= modulus
         last = self._last.get(arbitration_id)
         self._last[arbitration_id] = counter
         if last is None:
             return CounterCheck.FIRST, 0
-        delta = (counter - last) % COUNTER_MODULUS
+        delta = (counter - last) % modulus
         if delta == 1:
             return CounterCheck.OK, 0
         if delta == 0:

@@ -58,9 +58,10 @@ class FastMessage:
         None when ``values`` is not exactly the payload signals, each a number in its
         DBC range: the caller then finds out what is wrong, on its slow path.
         """
-        if len(values) != len(self.payload) or self.counter_shift < 0:
+        if len(values) != len(self.payload):
             return None
-        word = (counter & self.counter_mask) << self.counter_shift
+        word = (counter & self.counter_mask) << self.counter_shift if self.counter_shift >= 0 \
+            else 0
         try:
             for f in self.payload:
                 v = values[f.name]

@@ -71,7 +71,7 @@ class Transmitter:
                 continue
             signals = self.mapper.signals(p.name, row)
             out.append(Prepared(p.name, signals, self.codec.encode(
-                p.name, signals, counter=p.msg.data[1] & 0x0F)))
+                p.name, signals, counter=self.codec.counter_in(p.name, p.msg.data))))
         return out
 
     def send(self, prepared: list[Prepared], on_sent: Callable[[], None] | None = None) -> None:
@@ -81,6 +81,6 @@ class Transmitter:
             if data is None:
                 continue
             if p.name == CLOCK_MESSAGE:
-                self.commands.clock_sent(data[1] & 0x0F)
+                self.commands.clock_sent(self.codec.counter_in(p.name, data))
             if on_sent is not None:
                 on_sent()

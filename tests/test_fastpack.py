@@ -72,7 +72,7 @@ def test_codec_frames_equal_cantools_encoded_frames() -> None:
         for _ in range(200):
             values = {}
             for sig in msg.signals:
-                if sig.name in (spec.crc_signal, spec.counter_signal):
+                if sig.name in (spec.protection.crc_signal, spec.protection.counter_signal):
                     continue
                 lo, hi = _raw_range(sig)
                 values[sig.name] = _physical(sig, rng.randint(lo, hi), rng.uniform(-0.5, 0.5))
