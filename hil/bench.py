@@ -134,11 +134,11 @@ def run_bench(opts: BenchOptions) -> BenchResult:
     sc = opts.scenario
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     binding = opts.binding if opts.binding is not None else default_binding()
-    codec = Codec.load(binding.dbc_path)
+    codec = Codec.load(binding.dbc_path, binding.protections)
     info = RunInfo(
         scenario=sc.name, time_mode=opts.time_mode, time_scale=opts.time_scale,
         tick_hz=1000.0, duration_s=sc.duration_s, required_gates=sc.required_gates,
-        thresholds=sc.thresholds, injections=sc.dropouts)
+        thresholds=sc.thresholds, injections=sc.dropouts, icd=binding.icd)
     gates = GateSet(info)
 
     paced = opts.time_mode in ("REALTIME", "SCALED")

@@ -1,6 +1,8 @@
 """What the controller last asked for, and the safe state when it stops asking.
 
-The bench applies the newest valid ``MCU_Command``'s ``IqRequest``; when no
+The bench applies the newest valid command's current request (the binding's
+``current_request``, or its ``torque_request`` over ``nm_per_a``: ``IqRequest`` of
+``MCU_Command`` in the bench's own ICD); when no
 valid command has arrived for more than ``timeout_s`` of sim time the power
 stage goes to its safe state (current reference 0). The tracker also follows
 the LOCKSTEP handshake: which ``BENCH_Clock`` counter is awaiting its echo and
@@ -12,12 +14,16 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from hil.icdmap import IcdMap
+
 
 class CommandTracker:
     """The controller's newest valid command and the clock echo it carried."""
 
-    def __init__(self, timeout_s: float) -> None:
+    def __init__(self, timeout_s: float, icd: IcdMap) -> None:
         self.timeout_s = timeout_s
+        self.icd = icd
+        self._echo = icd.clock_echo_signal or ""
         self.iq_a = 0.0
         self.last_valid_s = -math.inf  # sim time of the newest valid command
         self.got_any = False  # any MCU_Command at all (the handshake's end)
@@ -33,9 +39,9 @@ class CommandTracker:
         """A decoded ``MCU_Command``: ``valid`` when it had no decode error."""
         self.got_any = True
         if valid:
-            self.iq_a = float(signals["IqRequest"])
+            self.iq_a = self.icd.current_a(signals)
             self.last_valid_s = sim_time_s
-        echo = int(signals.get("ClockCounterEcho", -1))
+        echo = int(signals.get(self._echo, -1))
         if self.awaiting_echo is not None and echo == self.awaiting_echo:
             self.echo_seen = True
 

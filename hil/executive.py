@@ -35,6 +35,7 @@ import can
 import numpy as np
 
 from hil.binding import Binding
+from hil.binding import default as default_binding
 from hil.codec import Codec, Decoded
 from hil.command import CommandTracker
 from hil.dropouts import DropoutPlan
@@ -48,14 +49,7 @@ from hil.pacers.realtime import RealtimePacer, ScaledPacer
 from hil.recorder import GateFeed, PeriodColumns, Recorder, RecordSink, period_record
 from hil.records import FrameRecord, Injection, PeriodRecord, RunEnd
 from hil.transmit import Prepared, Transmitter
-from hil.txschedule import (
-    CLOCK_MESSAGE,
-    COMMAND_MESSAGE,
-    STATUS_MESSAGE,
-    Schedule,
-    SignalMapper,
-    clock_signals,
-)
+from hil.txschedule import ClockSignals, Schedule, SignalMapper
 
 log = logging.getLogger(__name__)
 
@@ -127,19 +121,30 @@ class Executive:
         # sampled once per period (hil.transport)
         self._read_drops = transport_drops
         self._drops_seen = (0, 0)
-        self.schedule = Schedule.from_codec(codec, config.tick_s)
-        self.mapper = SignalMapper(codec, stepper.index, binding)
+        bound = binding if binding is not None else default_binding()
+        if bound.clock is None:
+            raise ConfigError(f"binding {bound.path} has no [clock]: this bench drives a "
+                              "controller through its clock frame (a clockless REALTIME "
+                              "controller is not supported yet)")
+        self.binding = bound
+        self._command = bound.command_message
+        self._status = bound.status_message
+        version = bound.status.get("firmware_version")
+        self._version_signal = version.signal if version is not None else None
+        self.schedule = Schedule.from_codec(codec, config.tick_s, bound)
+        self.clock = ClockSignals(codec, bound)
+        self.mapper = SignalMapper(codec, stepper.index, bound)
         self.columns = PeriodColumns(stepper.index)
         self.counters = Counters()
         self.recorder = Recorder(sink, gates)
-        self.commands = CommandTracker(config.command_timeout_s)
+        self.commands = CommandTracker(config.command_timeout_s, bound.icd)
         self.dropouts = DropoutPlan(config.injections)
         self.watch = ControllerWatch(dut_pid) if dut_pid is not None else None
         self._wait_seen_ns = 0
-        self.port = FramePort(bus, codec, sim_time_s=self._frame_time_s,
+        self.port = FramePort(bus, codec, self.clock.message, sim_time_s=self._frame_time_s,
                               on_tx=self.recorder.frame, on_rx=self._on_rx,
                               clock_ns=clock_ns, counters=self.counters)
-        self.transmitter = Transmitter(codec, self.port, self.schedule, self.mapper,
+        self.transmitter = Transmitter(codec, self.port, self.schedule, self.mapper, self.clock,
                                        self.dropouts, self.commands,
                                        time_mode=config.time_mode, time_scale=config.time_scale)
         self.housekeeper = Housekeeper(
@@ -221,7 +226,7 @@ class Executive:
         self.recorder.frame(rec)
         if decoded.signals is None:
             return
-        if decoded.message == COMMAND_MESSAGE:
+        if decoded.message == self._command:
             at_s = 0.0  # in the handshake, or stamped before the clock started
             if self.recorder.running and rec.sim_time_s >= 0.0:
                 at_s = rec.sim_time_s
@@ -229,8 +234,9 @@ class Executive:
                     # the plant runs on the old command up to the tick this one arrived in
                     self.pacer.before_command(self.pacer.tick_at(rec.wall_time_ns))
             self.commands.on_command(decoded.signals, not decoded.errors, at_s)
-        elif decoded.message == STATUS_MESSAGE and not decoded.errors:
-            self.counters.firmware_version = int(decoded.signals["FirmwareVersion"])
+        elif (decoded.message == self._status and not decoded.errors
+              and self._version_signal is not None):
+            self.counters.firmware_version = int(decoded.signals[self._version_signal])
 
     # ---------------------------------------------------------- RunLoop services
     def reference(self) -> tuple[float, bool]:
@@ -371,8 +377,8 @@ class Executive:
         if isinstance(self.pacer, LockstepPacer):
             self.counters.lockstep_timeouts = self.pacer.timeouts
         for _ in range(3):
-            self.port.send(CLOCK_MESSAGE, clock_signals("STOPPED", self._sim_ms,
-                                                        self.cfg.time_mode, self.cfg.time_scale))
+            self.port.send(self.clock.message, self.clock.signals(
+                "STOPPED", self._sim_ms, self.cfg.time_mode, self.cfg.time_scale))
             end = self.clock_ns() + self.schedule.control_period_ms * 1_000_000
             while self.clock_ns() < end:
                 self.port.poll(max(0.0, (end - self.clock_ns()) / 1e9))

@@ -23,7 +23,6 @@ import can
 from hil.codec import Codec, Decoded
 from hil.recorder import rx_frame_record, tx_frame_record
 from hil.records import FrameRecord
-from hil.txschedule import CLOCK_MESSAGE
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +43,7 @@ class PortCounters:
 class FramePort:
     """Send and receive frames on ``bus`` through ``codec`` (see the module docstring)."""
 
-    def __init__(self, bus: can.BusABC, codec: Codec, *,
+    def __init__(self, bus: can.BusABC, codec: Codec, clock: str | None = None, *,
                  sim_time_s: Callable[[int | None], float],
                  on_tx: Callable[[FrameRecord], None],
                  on_rx: Callable[[FrameRecord, Decoded], None],
@@ -55,8 +54,7 @@ class FramePort:
         self.counters = counters if counters is not None else PortCounters()
         self._recent_tx: deque[tuple[int, bytes]] = deque(maxlen=ECHO_MEMORY)
         self._last_clock: tuple[int, bytes] | None = None
-        self.clock_id = codec.frame_id(CLOCK_MESSAGE) if CLOCK_MESSAGE in codec.message_names \
-            else -1
+        self.clock_id = codec.frame_id(clock) if clock is not None else -1
 
     def send(self, name: str, signals: Mapping[str, float]) -> bytes | None:
         """Encode and send one frame; its payload, or None when the send failed."""

@@ -16,6 +16,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
+from hil.icdmap import IcdMap
+
 DIRECTION_RX = "rx"  # controller -> bench (or any foreign frame seen on the bus)
 DIRECTION_TX = "tx"  # bench -> controller
 
@@ -154,11 +156,15 @@ class RunInfo:
     required_gates: tuple[str, ...]
     thresholds: dict[str, dict[str, float]]  # per-gate overrides from the scenario
     injections: tuple[Injection, ...] = ()
+    # the binding's messages and signals (hil.icdmap); None: the bench's own ICD (a run
+    # recorded before bindings, or a test that builds records by hand)
+    icd: IcdMap | None = None
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["required_gates"] = list(self.required_gates)
         d["injections"] = [asdict(i) for i in self.injections]
+        d["icd"] = self.icd.to_json() if self.icd is not None else None
         return d
 
     @classmethod
@@ -166,6 +172,7 @@ class RunInfo:
         d = dict(d)
         d["required_gates"] = tuple(d["required_gates"])
         d["injections"] = tuple(Injection(**i) for i in d.get("injections", ()))
+        d["icd"] = IcdMap.from_json(d["icd"]) if d.get("icd") else None
         return cls(**d)
 
 

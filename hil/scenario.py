@@ -54,7 +54,6 @@ from hil.resources import scenario_dir
 from hil.units import ZERO_C_K
 
 TIME_MODES = ("realtime", "scaled", "lockstep")
-DROPPABLE_MESSAGES = ("BENCH_Wheel", "BENCH_Pedal", "BENCH_Motor", "BENCH_Battery")
 
 
 @dataclass(frozen=True)
@@ -176,12 +175,19 @@ class _Table:
                                 f"unknown key (valid keys here: {valid})")
 
 
-def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None = None) -> Scenario:
+def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None = None,
+         droppable: tuple[str, ...] | None = None) -> Scenario:
     """Load and validate a scenario.
 
     ``known_gates`` maps each gate name to its default thresholds; when given,
     ``required_gates`` and ``[gates.*]`` overrides are checked against it.
+    ``droppable``: the sensor messages a ``[[dropout]]`` may name (the binding's;
+    default: the bench's own ICD's).
     """
+    if droppable is None:
+        from hil.binding import default
+
+        droppable = tuple(m.name for m in default().icd.sensors)
     path = resolve(name_or_path)
     raw_bytes = path.read_bytes()
     spath = str(path)
@@ -268,9 +274,10 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
     for i, entry in enumerate(raw_drop):
         dt = _Table(spath, f"dropout[{i}]", entry)
         message = dt.get("message", str)
-        if message not in DROPPABLE_MESSAGES:
+        if message not in droppable:
             raise ScenarioError(spath, f"dropout[{i}].message",
-                                f"must be one of {', '.join(DROPPABLE_MESSAGES)}, got {message!r}")
+                                f"must be one of {', '.join(droppable)} (the bound sensor "
+                                f"messages), got {message!r}")
         from_s = dt.get("from_s", float, lo=0.0, hi=duration_s)
         to_s = dt.get("to_s", float, lo=0.0, hi=duration_s)
         if to_s <= from_s:

@@ -22,7 +22,7 @@ from hil.codec import Codec
 from hil.command import CommandTracker
 from hil.dropouts import DropoutPlan
 from hil.frameport import FramePort
-from hil.txschedule import CLOCK_MESSAGE, Schedule, SignalMapper, clock_signals
+from hil.txschedule import ClockSignals, Schedule, SignalMapper
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,9 +38,10 @@ class Transmitter:
     """Builds, encodes and sends the bench's frames of one period."""
 
     def __init__(self, codec: Codec, port: FramePort, schedule: Schedule, mapper: SignalMapper,
-                 dropouts: DropoutPlan, commands: CommandTracker, *, time_mode: str,
-                 time_scale: int) -> None:
+                 clock: ClockSignals, dropouts: DropoutPlan, commands: CommandTracker, *,
+                 time_mode: str, time_scale: int) -> None:
         self.codec, self.port, self.schedule, self.mapper = codec, port, schedule, mapper
+        self.clock = clock
         self.dropouts, self.commands = dropouts, commands
         self.time_mode, self.time_scale = time_mode, time_scale
 
@@ -53,8 +54,8 @@ class Transmitter:
         t_s = sim_ms / 1000.0
         out = []
         for name in self.schedule.due(schedule_ms):
-            if name == CLOCK_MESSAGE:
-                signals = clock_signals(run_state, sim_ms, self.time_mode, self.time_scale)
+            if name == self.clock.message:
+                signals = self.clock.signals(run_state, sim_ms, self.time_mode, self.time_scale)
             elif running and self.dropouts.suppressed(name, t_s):
                 continue
             else:
@@ -66,7 +67,7 @@ class Transmitter:
         """The same frames (same alive counters) for another plant output row."""
         out = []
         for p in prepared:
-            if p.name == CLOCK_MESSAGE:
+            if p.name == self.clock.message:
                 out.append(p)
                 continue
             signals = self.mapper.signals(p.name, row)
@@ -80,7 +81,7 @@ class Transmitter:
             data = self.port.send_encoded(p.name, p.signals, p.msg)
             if data is None:
                 continue
-            if p.name == CLOCK_MESSAGE:
+            if p.name == self.clock.message:
                 self.commands.clock_sent(self.codec.counter_in(p.name, data))
             if on_sent is not None:
                 on_sent()

@@ -1,16 +1,17 @@
 """What the bench transmits, and when: the DBC cycle times turned into a per-tick schedule.
 
 The schedule comes from the ``GenMsgCycleTime`` attributes of the bench's own
-messages (node ``BENCH``), never from constants in code. A message with cycle
-``C`` ms is due on every tick whose sim time is a multiple of ``C`` (phase 0),
+messages (the binding's bench node), never from constants in code. A message with
+cycle ``C`` ms is due on every tick whose sim time is a multiple of ``C`` (phase 0),
 and the messages due on one tick are sent in ascending frame ID, which is the
-ICD's order: Wheel, Pedal, Motor, Battery, and ``BENCH_Clock`` last, so a
-controller that has seen the clock frame has seen that period's sensor frames.
+ICD's order: Wheel, Pedal, Motor, Battery, and the clock (``BENCH_Clock``) last, so
+a controller that has seen the clock frame has seen that period's sensor frames.
 
 :func:`sensor_signals` maps one row of plant outputs to the physical signal
 values of each sensor message, clamped to the DBC's signal ranges (a plant
 value beyond the sensor's range saturates, as a real sensor does, instead of
-raising inside the tick).
+raising inside the tick). :class:`ClockSignals` does the same for the clock frame
+from the binding's ``[clock]`` (enum raw values from the DBC's value tables).
 """
 
 from __future__ import annotations
@@ -20,16 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.binding import Binding
+from hil.binding import Binding, FieldBinding
 from hil.binding import default as default_binding
 from hil.codec import Codec
 from hil.errors import DbcError
 
-CLOCK_MESSAGE = "BENCH_Clock"
-COMMAND_MESSAGE = "MCU_Command"
-STATUS_MESSAGE = "MCU_Status"
-RUN_STATE = {"IDLE": 0, "RUNNING": 1, "PAUSED": 2, "STOPPED": 3}
-TIME_MODE_CODE = {"REALTIME": 0, "SCALED": 1, "LOCKSTEP": 2}
+MAX_TIME_SCALE = 15  # the ICD's 4-bit TimeScale
 
 @dataclass(frozen=True)
 class Schedule:
@@ -38,13 +35,18 @@ class Schedule:
     messages: tuple[str, ...]  # ascending frame ID (ICD order)
     cycle_ms: tuple[int, ...]
     tick_ms: float
+    clock: str | None  # the clock message (sent last), None: the binding has none
+    control_period_ms: int  # one controller step: the clock's cycle (else the command's)
 
     @classmethod
-    def from_codec(cls, codec: Codec, tick_s: float) -> Schedule:
-        bench_msgs = [m for m in codec.db.messages if "BENCH" in m.senders]
+    def from_codec(cls, codec: Codec, tick_s: float, binding: Binding | None = None
+                   ) -> Schedule:
+        bound = binding if binding is not None else default_binding()
+        node = bound.bench_node
+        bench_msgs = [m for m in codec.db.messages if node in m.senders]
         if not bench_msgs:
-            raise DbcError("the DBC has no message sent by node BENCH")
-        bench_msgs.sort(key=lambda m: m.frame_id)
+            raise DbcError(f"the DBC has no message sent by node {node}")
+        bench_msgs.sort(key=lambda m: (m.frame_id, m.is_extended_frame))
         tick_ms = tick_s * 1000.0
         cycles = []
         for m in bench_msgs:
@@ -53,14 +55,11 @@ class Schedule:
                 raise DbcError(f"{m.name}: GenMsgCycleTime {cycle} ms is not a whole number "
                                f"of {tick_ms} ms ticks")
             cycles.append(int(cycle))
-        if bench_msgs[-1].name != CLOCK_MESSAGE:
-            raise DbcError(f"{CLOCK_MESSAGE} must have the highest BENCH frame ID (sent last)")
-        return cls(tuple(m.name for m in bench_msgs), tuple(cycles), tick_ms)
-
-    @property
-    def control_period_ms(self) -> int:
-        """The clock frame's cycle: one controller step per period."""
-        return self.cycle_ms[self.messages.index(CLOCK_MESSAGE)]
+        clock = bound.clock_message
+        if clock is not None and bench_msgs[-1].name != clock:
+            raise DbcError(f"{clock} must have the highest {node} frame ID (sent last)")
+        period = codec.cycle_time_ms(clock if clock is not None else bound.command_message)
+        return cls(tuple(m.name for m in bench_msgs), tuple(cycles), tick_ms, clock, period)
 
     def due(self, sim_time_ms: int) -> list[str]:
         """Messages due at this sim time (ms since start), in send order."""
@@ -102,11 +101,43 @@ class SignalMapper:
         return out
 
 
-def clock_signals(run_state: str, sim_time_ms: int, time_mode: str, time_scale: int
-                  ) -> dict[str, float]:
-    return {
-        "RunState": float(RUN_STATE[run_state]),
-        "SimTime": float(sim_time_ms % 2**32),
-        "TimeMode": float(TIME_MODE_CODE[time_mode]),
-        "TimeScale": float(max(1, min(15, time_scale))),
-    }
+class ClockSignals:
+    """The clock frame's physical signal values, from the binding's ``[clock]``.
+
+    Enum states take their raw values from the DBC's value tables; a signal of the
+    clock message the binding does not name is sent as 0 (clamped to its range).
+    """
+
+    def __init__(self, codec: Codec, binding: Binding) -> None:
+        if binding.clock is None or binding.clock_message is None:
+            raise DbcError(f"binding {binding.path} has no [clock]")
+        self.message = binding.clock_message
+        fields = binding.clock
+        self._run_state = fields["run_state"]
+        self._time_mode = fields["time_mode"]
+        self._sim_time = fields["sim_time"]
+        self._time_scale: FieldBinding | None = fields.get("time_scale")
+        prot = codec.protection(self.message)
+        e2e = {prot.crc_signal, prot.counter_signal}
+        bound = {f.signal for f in fields.values()}
+        self._filler: dict[str, float] = {}
+        for sig in codec.db.get_message_by_name(self.message).signals:
+            if sig.name in e2e or sig.name in bound:
+                continue
+            lo = float(sig.minimum) if sig.minimum is not None else -np.inf
+            hi = float(sig.maximum) if sig.maximum is not None else np.inf
+            self._filler[sig.name] = min(max(0.0, lo), hi)
+        sim = codec.db.get_message_by_name(self.message).get_signal_by_name(
+            self._sim_time.signal)
+        self._sim_modulus = 2 ** sim.length * float(sim.scale)  # the signal wraps, in its unit
+
+    def signals(self, run_state: str, sim_time_ms: int, time_mode: str, time_scale: int
+                ) -> dict[str, float]:
+        out = dict(self._filler)
+        out[self._run_state.signal] = float((self._run_state.values or {})[run_state])
+        out[self._time_mode.signal] = float((self._time_mode.values or {})[time_mode])
+        out[self._sim_time.signal] = float(
+            self._sim_time.to_signal(float(sim_time_ms)) % self._sim_modulus)
+        if self._time_scale is not None:
+            out[self._time_scale.signal] = float(max(1, min(MAX_TIME_SCALE, time_scale)))
+        return out

@@ -36,12 +36,15 @@ UNITS: dict[str, Unit] = {
     "V": Unit("voltage", 1.0, 0.0),
     "mV": Unit("voltage", 1e-3, 0.0),
     "%": Unit("ratio", 0.01, 0.0),
+    "1": Unit("ratio", 1.0, 0.0),
+    "s": Unit("time", 1.0, 0.0),
+    "ms": Unit("time", 1e-3, 0.0),
     "count": Unit("count", 1.0, 0.0),
 }
 """The units a binding may name, by their spelling in the binding."""
 
 ALIASES = {"kph": "km/h", "°C": "degC", "C": "degC", "degK": "K", "N.m": "Nm", "N*m": "Nm",
-           "pct": "%", "": "count"}
+           "pct": "%", "": "count", "x": "count"}
 """Other spellings a DBC uses for the same units (a DBC's ``unit`` strings are free text)."""
 
 

@@ -35,9 +35,11 @@ from typing import Any
 
 import numpy as np
 
+from hil.binding import default as default_binding
 from hil.codec import Codec, default_dbc_path
 from hil.controller.core import RUN_IDLE, RUN_RUNNING, ControllerCore
 from hil.controller.faults import ControllerOptions
+from hil.controller.wire import ControllerWire
 from hil.dropouts import DropoutPlan
 from hil.gates import GateSet
 from hil.mcaplog.writer import RunLogWriter
@@ -130,6 +132,7 @@ def simulate(
     dut = Codec.load()
     options = ControllerOptions.from_faults(list(faults))
     core = ControllerCore(options)
+    wire = ControllerWire(default_binding(), dut)
     winding = winding_temp_k or (lambda t: case_temp_k(t) + 10.0)
     info = RunInfo(scenario="synthetic", time_mode=time_mode, time_scale=1, tick_hz=1000.0,
                    duration_s=duration_s, required_gates=required,
@@ -212,9 +215,9 @@ def simulate(
             return
         cmd = core.step(t * 1000.0, RUN_RUNNING if running else RUN_IDLE, counter)
         if running and k in dropped_commands:
-            rx("MCU_Command", cmd.signals(), t, wall, lost=True)  # the counter advances
+            rx("MCU_Command", wire.command(cmd), t, wall, lost=True)  # the counter advances
             return
-        rec = rx("MCU_Command", cmd.signals(), t, wall + int(response_us * 1e3))
+        rec = rx("MCU_Command", wire.command(cmd), t, wall + int(response_us * 1e3))
         assert rec is not None
         commands.append(rec)
         nonlocal iq_cmd, last_cmd_t
@@ -222,7 +225,7 @@ def simulate(
             iq_cmd = float(rec.signals["IqRequest"])  # the bench applies the decoded value
             last_cmd_t = t
         if k % 10 == 0:
-            rx("MCU_Status", core.status_signals(), t, wall + int(response_us * 1e3) + 1000)
+            rx("MCU_Status", wire.status(core), t, wall + int(response_us * 1e3) + 1000)
 
     for k in (-3, -2, -1):
         sensors(k * PERIOD_S, False, k)

@@ -64,8 +64,9 @@ def run(args: argparse.Namespace) -> int:
     from hil.progress import ConsoleProgress
     from hil.scenario import load
 
-    scenario = load(args.scenario, known_gates=default_thresholds())
     binding = load_binding(args.binding) if args.binding is not None else None
+    scenario = load(args.scenario, known_gates=default_thresholds(),
+                    droppable=tuple(m.name for m in binding.icd.sensors) if binding else None)
     mode, scale = parse_time_mode(args.time_mode or scenario.time_mode +
                                   (f":{scenario.time_scale}" if scenario.time_mode == "scaled"
                                    else ""))

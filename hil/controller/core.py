@@ -11,7 +11,7 @@ base of the current mode. Per step:
 
 (those signal names and units are the default binding's: with ``--binding`` the law's
 inputs come from the signals the binding names, converted to these units; see
-:func:`readouts`).
+:func:`readouts`; :mod:`hil.controller.wire` turns the command into the bound frames).
 
 RunState IDLE or PAUSED: AssistState INIT, IqRequest 0 (the law is not stepped).
 RUNNING: the law's command, unless the sensor monitor reports a fault; then
@@ -33,6 +33,7 @@ from hil.binding import default as default_binding
 from hil.controller.faults import ControllerOptions
 from hil.controller.sensors import FAULT_E2E_ERROR, FAULT_NONE, SensorMonitor
 from hil.errors import ConfigError
+from hil.icdmap import SUPERVISED
 from hil.units import ZERO_C_K, conversion
 
 logger = logging.getLogger(__name__)
@@ -43,29 +44,19 @@ RUN_PAUSED = 2
 RUN_STOPPED = 3
 
 
-SENSOR_MESSAGES = ("BENCH_Wheel", "BENCH_Pedal", "BENCH_Motor")
 # Errors of a sensor frame that make it untrustworthy (the ICD's "bad CRC or stale counter").
 E2E_ERRORS = frozenset({"BAD_CRC", "REPEATED_COUNTER", "WRONG_DLC"})
 
 
 @dataclass(frozen=True)
 class Command:
-    """One control step's ``MCU_Command`` content (without E2E fields)."""
+    """One control step's command, in the law's terms (:mod:`hil.controller.wire` encodes it)."""
 
-    assist_state: int
+    assist_state: int  # control.law's ASSIST_* (the canonical codes of hil.icdmap)
     iq_request_a: float
     assist_torque_nm: float
     derate_factor: float
     clock_echo: int
-
-    def signals(self) -> dict[str, float]:
-        return {
-            "AssistState": self.assist_state,
-            "IqRequest": self.iq_request_a,
-            "AssistTorqueRequest": self.assist_torque_nm,
-            "DerateFactor": self.derate_factor,
-            "ClockCounterEcho": self.clock_echo,
-        }
 
 
 @dataclass
@@ -105,14 +96,20 @@ LAW_INPUTS = (("speed_kmh", "wheel_speed", "km/h"), ("pedal_torque_nm", "pedal_t
 """(SensorValues field, binding quantity, the law's unit) of every value the law reads."""
 
 
+def supervised_messages(binding: Binding) -> tuple[str, ...]:
+    """The bench's sensor messages sent every control period: what the controller supervises."""
+    return tuple(m.name for m in binding.icd.messages(SUPERVISED))
+
+
 def readouts(binding: Binding) -> tuple[Readout, ...]:
     """Where a binding puts the law's inputs, and the conversion to the law's units.
 
     The reference controller reads the same binding as the bench (``--binding``), so it
-    speaks any DBC the bench can be bound to. This version supervises the ICD's own
-    sensor messages (:data:`SENSOR_MESSAGES`): the signals may be renamed, rescaled and in
-    other units, the messages not yet.
+    speaks any DBC the bench can be bound to. It supervises the bench's sensor messages
+    sent every control period (the binding's ``supervised`` role), so the law's inputs
+    must be in one of them.
     """
+    supervised = supervised_messages(binding)
     bound = {s.quantity: s for s in binding.sensors}
     out = []
     for attribute, quantity, unit in LAW_INPUTS:
@@ -120,9 +117,9 @@ def readouts(binding: Binding) -> tuple[Readout, ...]:
         if s is None:
             raise ConfigError(f"binding {binding.path}: sensors.{quantity}: the reference "
                               "controller needs it")
-        if s.message not in SENSOR_MESSAGES:
+        if s.message not in supervised:
             raise ConfigError(f"binding {binding.path}: sensors.{quantity}: the reference "
-                              f"controller supervises {', '.join(SENSOR_MESSAGES)}, not "
+                              f"controller supervises {', '.join(supervised)}, not "
                               f"{s.message}")
         scale, offset = conversion(s.unit, unit)
         out.append(Readout(attribute, s.message, s.signal, scale, offset))
@@ -133,13 +130,15 @@ class ControllerCore:
     """Sensor supervision plus the shared assist law, one step per control period."""
 
     def __init__(self, options: ControllerOptions, *, sensor_cycle_ms: float = 10.0,
-                 inputs: tuple[Readout, ...] | None = None) -> None:
+                 binding: Binding | None = None) -> None:
         self.options = options
-        self.inputs = inputs if inputs is not None else readouts(default_binding())
+        bound = binding if binding is not None else default_binding()
+        self.sensor_messages = supervised_messages(bound)
+        self.inputs = readouts(bound)
         self._inputs: dict[str, list[Readout]] = {}
         for r in self.inputs:
             self._inputs.setdefault(r.message, []).append(r)
-        self.monitor = SensorMonitor(SENSOR_MESSAGES, cycle_ms=sensor_cycle_ms,
+        self.monitor = SensorMonitor(self.sensor_messages, cycle_ms=sensor_cycle_ms,
                                      ignore_timeout=options.ignore_sensor_timeout)
         self.values = SensorValues()
         self.law_state = law.initial_state(np)
@@ -154,12 +153,12 @@ class ControllerCore:
         errors: tuple[str, ...],
         stamp_ms: float | None = None,
     ) -> None:
-        """Queue a decoded sensor frame (one of :data:`SENSOR_MESSAGES`) until the next step.
+        """Queue a decoded sensor frame (one of ``sensor_messages``) until the next step.
 
         ``stamp_ms`` is its arrival time on the controller's time base, or None
         to stamp it with the time of the step that consumes it (clock-slaved modes).
         """
-        if message not in SENSOR_MESSAGES:
+        if message not in self.sensor_messages:
             raise ValueError(f"{message!r} is not a supervised sensor message")
         self.counts.frames += 1
         self.counts.count_errors(errors)
@@ -220,14 +219,6 @@ class ControllerCore:
         self.last_command = cmd
         return cmd
 
-    def status_signals(self) -> dict[str, float]:
-        """``MCU_Status`` content (without E2E fields)."""
-        return {
-            "FaultCode": self.fault_code,
-            "SpeedEstimate": self.values.speed_kmh,
-            "FirmwareVersion": self.options.firmware_version,
-        }
-
 
 __all__ = [
     "E2E_ERRORS",
@@ -236,7 +227,6 @@ __all__ = [
     "RUN_PAUSED",
     "RUN_RUNNING",
     "RUN_STOPPED",
-    "SENSOR_MESSAGES",
     "Command",
     "ControllerCore",
 ]

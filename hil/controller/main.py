@@ -96,7 +96,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if binding is not None and args.dbc is not None and \
                 Path(args.dbc).resolve() != binding.dbc_path:
             raise ConfigError(f"--dbc {args.dbc} is not the binding's DBC ({binding.dbc_path})")
-        codec = Codec.load(args.dbc if binding is None else binding.dbc_path)
+        codec = Codec.load(args.dbc) if binding is None else Codec.load(binding.dbc_path,
+                                                                       binding.protections)
         bus = open_bus()  # no flags: CAN_INTERFACE/CAN_CHANNEL/CAN_CONFIG, then config files
     except ConfigError as exc:
         logger.error("%s", exc)

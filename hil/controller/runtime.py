@@ -1,5 +1,8 @@
 """The reference controller's receive/step/transmit loop on a python-can bus.
 
+The frames are the binding's (:mod:`hil.controller.wire`); the names below are those
+of the bench's own ICD.
+
 One thread, no python-can Notifier: the loop calls ``bus.recv`` itself.
 
 - Clock-slaved modes (``TimeMode`` SCALED or LOCKSTEP): blocking ``recv``; every
@@ -31,17 +34,17 @@ from dataclasses import dataclass, field
 import can
 
 from hil.binding import Binding
+from hil.binding import default as default_binding
 from hil.codec import Codec, Decoded
 from hil.controller.core import (
     RUN_IDLE,
     RUN_RUNNING,
     RUN_STOPPED,
-    SENSOR_MESSAGES,
     ControllerCore,
     FrameCounts,
-    readouts,
 )
 from hil.controller.faults import ControllerOptions
+from hil.controller.wire import ControllerWire
 from hil.errors import CodecError, ConfigError, ControllerError
 
 logger = logging.getLogger(__name__)
@@ -51,10 +54,6 @@ TIME_SCALED = 1
 TIME_LOCKSTEP = 2
 TIME_MODE_NAMES = {TIME_REALTIME: "REALTIME", TIME_SCALED: "SCALED", TIME_LOCKSTEP: "LOCKSTEP"}
 
-CLOCK = "BENCH_Clock"
-COMMAND = "MCU_Command"
-STATUS = "MCU_Status"
-OWN_MESSAGES = frozenset({COMMAND, STATUS})
 # errors that make a clock frame unusable (a repeated or skipped counter is still answered)
 CLOCK_REJECT = frozenset({"BAD_CRC", "WRONG_DLC", "UNKNOWN_ID", "EXTENDED_ID", "ERROR_FRAME",
                           "REMOTE_FRAME"})
@@ -63,7 +62,7 @@ SLAVED_RECV_TIMEOUT_S = 0.05  # how often a blocked loop looks at stop_event
 MAX_CONSECUTIVE_RECV_ERRORS = 1000
 MAX_DRAIN_FRAMES = 64  # frames handled before a due REALTIME step, at most
 MAX_TIMESTAMP_AGE_S = 0.5  # older bus receive timestamps are not trusted
-BAD_CRC_XOR = 0xFF  # what the bad-crc fault variant does to byte 0 (the CRC)
+BAD_CRC_XOR = 0xFF  # what the bad-crc fault variant does to the CRC byte
 
 
 @dataclass
@@ -109,12 +108,16 @@ class ControllerLoop:
         self.stop_event = stop_event
         self.codec = codec
         self.clock_ns = clock_ns
-        self.period_ns = codec.cycle_time_ms(COMMAND) * 1_000_000
-        self.clock_cycle_ms = float(codec.cycle_time_ms(CLOCK))
-        self.status_every = max(1, codec.cycle_time_ms(STATUS) // codec.cycle_time_ms(COMMAND))
-        sensor_cycle_ms = float(max(codec.cycle_time_ms(m) for m in SENSOR_MESSAGES))
-        self.core = ControllerCore(options, sensor_cycle_ms=sensor_cycle_ms,
-                                   inputs=readouts(binding) if binding is not None else None)
+        bound = binding if binding is not None else default_binding()
+        self.wire = wire = ControllerWire(bound, codec)
+        self.command_name, self.status_name = wire.command_message, wire.status_message
+        self.clock_name = wire.clock_message
+        self.period_ns = codec.cycle_time_ms(self.command_name) * 1_000_000
+        self.clock_cycle_ms = float(codec.cycle_time_ms(self.clock_name))
+        self.status_every = max(1, codec.cycle_time_ms(self.status_name)
+                                // codec.cycle_time_ms(self.command_name))
+        sensor_cycle_ms = float(max(codec.cycle_time_ms(m) for m in wire.sensor_messages))
+        self.core = ControllerCore(options, sensor_cycle_ms=sensor_cycle_ms, binding=bound)
         for r in self.core.inputs:  # a DBC without the law's inputs: say so before any frame
             try:
                 codec.db.get_message_by_name(r.message).get_signal_by_name(r.signal)
@@ -132,7 +135,8 @@ class ControllerLoop:
         self._slaved_ms = 0.0
         self._recv_errors_in_a_row = 0
         self._last_sim_ms: int | None = None
-        self._ranges = {name: _signal_ranges(codec, name) for name in OWN_MESSAGES}
+        self._ranges = {name: _signal_ranges(codec, name)
+                        for name in (self.command_name, self.status_name)}
 
     # --- the loop -----------------------------------------------------------------------
 
@@ -198,13 +202,13 @@ class ControllerLoop:
         decoded = self.codec.decode(msg)
         name = decoded.message
         errors = tuple(e.name for e in decoded.errors)
-        if name in SENSOR_MESSAGES:
+        if name in self.core.sensor_messages:
             stamp_ms = self._arrival_ms(msg) if self.realtime else None
             self.core.on_sensor(name, decoded.signals, errors, stamp_ms)
             if errors:
                 logger.debug("sensor frame %s: %s", name, ", ".join(errors))
             return False
-        if name == CLOCK:
+        if name == self.clock_name:
             return self._on_clock(decoded, errors)
         if name is None:
             self.summary.foreign_frames += 1
@@ -228,18 +232,19 @@ class ControllerLoop:
         rejected = CLOCK_REJECT.intersection(errors)
         if rejected or decoded.signals is None:
             self.summary.bad_clocks += 1
-            logger.warning("BENCH_Clock rejected: %s", ", ".join(sorted(rejected)) or "no data")
+            logger.warning("%s rejected: %s", self.clock_name,
+                           ", ".join(sorted(rejected)) or "no data")
             return False
-        signals = decoded.signals
-        run_state = int(signals["RunState"])
+        clock = self.wire.clock(decoded.signals)
+        run_state = clock.run_state
         if run_state == RUN_STOPPED:
             return True
         self.summary.clocks += 1
-        sim_time_ms = int(signals["SimTime"])
-        time_mode = int(signals["TimeMode"])
+        sim_time_ms = clock.sim_time_ms
+        time_mode = clock.time_mode
         if time_mode != self.clock.time_mode:
             self._switch_mode(time_mode)
-        self.clock.counter = int(signals["BENCH_Clock_Counter"])
+        self.clock.counter = clock.counter
         self.clock.run_state = run_state
         self.clock.sim_time_ms = sim_time_ms
         self.seen_clock = True
@@ -289,10 +294,10 @@ class ControllerLoop:
             self.silent = True
             logger.warning("fault silent-after: no more frames after %.3f s of RUNNING",
                            self.clock.sim_time_ms / 1000.0)
-        if self._send(COMMAND, command.signals()):
+        if self._send(self.command_name, self.wire.command(command)):
             self.summary.commands_sent += 1
         if self.summary.steps % self.status_every == 0 and self._send(
-                STATUS, self.core.status_signals()):
+                self.status_name, self.wire.status(self.core)):
             self.summary.status_sent += 1
         self.summary.steps += 1
 
@@ -310,7 +315,7 @@ class ControllerLoop:
         self.tx_frames += 1
         every = self.options.bad_crc_every
         if every and self.tx_frames % every == 0:
-            msg.data[0] ^= BAD_CRC_XOR
+            msg.data[self.codec.protection(name).crc_byte] ^= BAD_CRC_XOR
             self.summary.frames_corrupted += 1
         try:
             self.bus.send(msg)
@@ -351,7 +356,8 @@ def run_controller(
     ``binding`` (default: the bench's own ICD) says where the law's inputs are.
     """
     if codec is None:
-        codec = Codec.load(binding.dbc_path if binding is not None else None)
+        codec = Codec.load(binding.dbc_path, binding.protections) if binding is not None \
+            else Codec.load()
     loop = ControllerLoop(bus, options or ControllerOptions(), stop_event or threading.Event(),
                           codec, clock_ns, binding)
     summary = loop.run()

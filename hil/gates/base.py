@@ -33,8 +33,10 @@ class Gate:
     """Base class of every gate.
 
     Subclasses set ``name``, ``defaults`` (threshold name -> default value,
-    units in the names), ``frames`` (the ``(direction, arbitration_id)``
-    pairs whose records they want) and ``excuse_window_s`` (how far before a
+    units in the names), ``frames`` (the ``(direction, role)`` pairs whose
+    records they want; roles are :mod:`hil.icdmap`'s: ``"command"``, ``"status"``,
+    ``"clock"``, ``"sensors"``, ``"supervised"``, ``"periodic"``, resolved to frame IDs
+    through the run's binding) and ``excuse_window_s`` (how far before a
     violation a bench fault excuses it; None: never, because no bench fault
     can produce that violation). They implement ``on_frame``/``on_period``,
     optionally ``close``, and ``figures``.
@@ -43,7 +45,7 @@ class Gate:
     name: ClassVar[str] = ""
     defaults: ClassVar[dict[str, float]] = {
     }
-    frames: ClassVar[tuple[tuple[str, int], ...]] = ()
+    frames: ClassVar[tuple[tuple[str, str], ...]] = ()
     all_frames: ClassVar[bool] = False
     excuse_window_s: ClassVar[float | None] = None
     positive: ClassVar[frozenset[str]] = frozenset()
@@ -51,6 +53,7 @@ class Gate:
 
     def __init__(self, ctx: RunContext, thresholds: Mapping[str, float], required: bool) -> None:
         self.ctx = ctx
+        self.icd = ctx.icd
         self.th: dict[str, float] = {k: float(v) for k, v in thresholds.items()}
         self.required = required
         self.exercised = False

@@ -7,8 +7,8 @@ from collections import deque
 from typing import Any, ClassVar
 
 from hil.gates.base import Gate
-from hil.gates.icd import BENCH_CLOCK_ID, MCU_COMMAND_ID, MCU_STATUS_ID
 from hil.gates.results import MAX_LISTED, percentiles
+from hil.icdmap import CLOCK, COMMAND, STATUS
 from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunEnd
 
 # decode errors that break E2E protection, and the figure each one is counted in
@@ -43,7 +43,7 @@ class E2EIntegrity(Gate):
         "max_wrong_dlc": 0.0,
     }
     non_negative = frozenset(defaults)
-    frames = ((DIRECTION_RX, MCU_COMMAND_ID), (DIRECTION_RX, MCU_STATUS_ID))
+    frames = ((DIRECTION_RX, COMMAND), (DIRECTION_RX, STATUS))
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -123,7 +123,7 @@ class CommandTiming(Gate):
     }
     positive = frozenset({"period_s", "max_gap_s"})
     non_negative = frozenset({"tolerance_s", "min_in_tolerance_fraction"})
-    frames = ((DIRECTION_RX, MCU_COMMAND_ID), (DIRECTION_TX, BENCH_CLOCK_ID))
+    frames = ((DIRECTION_RX, COMMAND), (DIRECTION_TX, CLOCK))
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -142,6 +142,11 @@ class CommandTiming(Gate):
         self.trailing_s: float | None = None
         self.pending: deque[tuple[int, float, float]] = deque()  # (seq, from_s, to_s)
         expected = self.ctx.info.duration_s / self.th["period_s"]
+        icd = self.icd
+        self.clock_counter = icd.clock_counter_signal or ""
+        self.run_state = icd.run_state_signal or ""
+        self.running = float(icd.run_state_raw.get("RUNNING", -1))
+        self.clock_echo = icd.clock_echo_signal or ""
         self.allowance = (1.0 - self.th["min_in_tolerance_fraction"]) * expected
 
     def on_frame(self, rec: FrameRecord) -> None:
@@ -149,13 +154,13 @@ class CommandTiming(Gate):
         if t < 0.0 or rec.signals is None:
             return
         if rec.direction == DIRECTION_TX:
-            counter = rec.signals.get("BENCH_Clock_Counter")
-            if counter is not None and rec.signals.get("RunState") == 1.0:
+            counter = rec.signals.get(self.clock_counter)
+            if counter is not None and rec.signals.get(self.run_state) == self.running:
                 self.clock_wall_ns[int(counter)] = rec.wall_time_ns
                 self.clocks_sent += 1
             return
         self.commands += 1
-        echo = rec.signals.get("ClockCounterEcho")
+        echo = rec.signals.get(self.clock_echo)
         if echo is not None:
             sent_ns = self.clock_wall_ns.pop(int(echo), None)
             if sent_ns is not None:

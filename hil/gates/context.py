@@ -23,8 +23,9 @@ a 10 ms period is marked faulty when
 - the bench held the power stage in its safe state although a valid
   ``MCU_Command`` had arrived within the last ``SAFE_STATE_TIMEOUT_S`` (the
   bench, not the controller, caused the safe state);
-- the bench did not transmit one of its 10 ms frames (``BENCH_Wheel``,
-  ``BENCH_Pedal``, ``BENCH_Motor``, ``BENCH_Clock``) in the period although
+- the bench did not transmit one of its frames of every period (the clock and
+  the sensor frames whose cycle is the control period: ``BENCH_Wheel``,
+  ``BENCH_Pedal``, ``BENCH_Motor``, ``BENCH_Clock`` in the bench's own ICD) in the period although
   no drop-out suppressed it (a failed send, see ``RunEnd.frames_dropped``);
   a frame counts as suppressed when the period record lists it in
   ``suppressed`` or a ``RunInfo.injections`` window covers the period's
@@ -41,23 +42,14 @@ import bisect
 import math
 from typing import Any
 
-from hil.gates.icd import (
-    BENCH_CLOCK_ID,
-    BENCH_MOTOR_ID,
-    BENCH_PEDAL_ID,
-    BENCH_WHEEL_ID,
-    CONTROL_PERIOD_S,
-    MCU_COMMAND_ID,
-)
 from hil.gates.results import GateEvent, Verdict
+from hil.icdmap import PERIODIC, IcdMap
 from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunInfo
 
 SAFE_STATE_TIMEOUT_S = 0.050  # gates.md: safe state after 50 ms without MCU_Command
 # a controller the bench started that waited longer than this for a CPU within one period
 # was held up by the machine, not by itself
 CONTROLLER_WAIT_LIMIT_NS = 1_000_000
-PERIODIC_TX = {BENCH_WHEEL_ID: "BENCH_Wheel", BENCH_PEDAL_ID: "BENCH_Pedal",
-               BENCH_MOTOR_ID: "BENCH_Motor", BENCH_CLOCK_ID: "BENCH_Clock"}
 
 
 class RunContext:
@@ -65,6 +57,10 @@ class RunContext:
 
     def __init__(self, info: RunInfo) -> None:
         self.info = info
+        self.icd: IcdMap = info.icd if info.icd is not None else _default_icd()
+        # the bench's frames of every period, by ID (the clock and the 10 ms sensors)
+        self._periodic = {m.frame_id: m.name for m in self.icd.messages(PERIODIC)}
+        self._command_id = self.icd.command.frame_id
         self.events: list[GateEvent] = []
         self.last_period: PeriodRecord | None = None
         self.period_start_s = math.nan  # start of the period the latest PeriodRecord covers
@@ -87,16 +83,16 @@ class RunContext:
     # ---------------------------------------------------------------- update
     def after_frame(self, rec: FrameRecord) -> None:
         if rec.direction == DIRECTION_TX:
-            if rec.arbitration_id in PERIODIC_TX:
+            if rec.arbitration_id in self._periodic:
                 self._tx_seen.add(rec.arbitration_id)
-        elif (rec.direction == DIRECTION_RX and rec.arbitration_id == MCU_COMMAND_ID
+        elif (rec.direction == DIRECTION_RX and rec.arbitration_id == self._command_id
               and rec.signals is not None and not rec.errors and rec.sim_time_s >= 0.0):
             self.last_valid_command_s = rec.sim_time_s
 
     def before_period(self, rec: PeriodRecord) -> None:
         """Update from a period record before the gates see it (marks bench faults)."""
         start_s = (self.last_period.sim_time_s if self.last_period is not None
-                   else rec.sim_time_s - CONTROL_PERIOD_S)
+                   else rec.sim_time_s - self.icd.control_period_s)
         reasons: list[str] = []
         if rec.tick_overruns > 0:
             what = "frame" if rec.frame_lateness_ns else "tick"
@@ -113,7 +109,7 @@ class RunContext:
         since_cmd_s = rec.sim_time_s - self.last_valid_command_s
         if rec.safe_state and since_cmd_s <= SAFE_STATE_TIMEOUT_S:
             reasons.append(f"safe state with a valid command {since_cmd_s * 1e3:.1f} ms earlier")
-        missing = [name for i, name in PERIODIC_TX.items()
+        missing = [name for i, name in self._periodic.items()
                    if i not in self._tx_seen and name not in rec.suppressed
                    and not self._injected(name, start_s)]
         if missing:
@@ -145,3 +141,10 @@ class RunContext:
     @property
     def bench_fault_count(self) -> int:
         return len(self._fault_info)
+
+
+def _default_icd() -> IcdMap:
+    """The bench's own ICD (``dbc/ebike.binding.toml``): for runs that carry no map."""
+    from hil.binding import default
+
+    return default().icd

@@ -8,8 +8,9 @@ from collections import deque
 from typing import Any, ClassVar
 
 from hil.gates.base import Gate
-from hil.gates.icd import CONTROL_PERIOD_S, MCU_COMMAND_ID, command_values
+from hil.gates.icd import command_values
 from hil.gates.results import percentiles
+from hil.icdmap import COMMAND
 from hil.records import DIRECTION_RX, FrameRecord, PeriodRecord
 
 IQ_CAP_A = 28.57  # gates.md: 12 Nm / 0.42 Nm/A
@@ -35,7 +36,7 @@ class CurrentCap(Gate):
     }
     positive = frozenset({"cap_a"})
     non_negative = frozenset({"margin_a"})
-    frames = ((DIRECTION_RX, MCU_COMMAND_ID),)
+    frames = ((DIRECTION_RX, COMMAND),)
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -48,7 +49,7 @@ class CurrentCap(Gate):
         self.at_cap = 0
 
     def on_frame(self, rec: FrameRecord) -> None:
-        v = command_values(rec)
+        v = command_values(self.icd, rec)
         if v is None or rec.sim_time_s < 0.0:
             return
         iq = abs(v[1])
@@ -178,7 +179,7 @@ class Derating(Gate):
                 "iq_peak_abs_a": rec.iq_peak_abs_a, "envelope_a": allowed,
                 "excess_a": excess, "margin_a": self.th["margin_a"],
                 "case_temp_k": rec.case_temp_k},
-                window_s=self.th["response_s"] + CONTROL_PERIOD_S)
+                window_s=self.th["response_s"] + self.icd.control_period_s)
 
     def figures(self) -> dict[str, Any]:
         before = percentiles(self.iq_before, [50.0])[0]

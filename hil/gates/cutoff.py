@@ -20,10 +20,10 @@ from hil.gates.icd import (
     ASSIST_DERATE,
     ASSIST_ENABLED,
     ASSIST_FAULT,
-    MCU_COMMAND_ID,
     command_values,
 )
 from hil.gates.results import MAX_LISTED
+from hil.icdmap import COMMAND
 from hil.records import DIRECTION_RX, FrameRecord, PeriodRecord, RunEnd
 
 PRE_CROSSING_S = 0.050  # bench faults this long before a crossing still excuse its violation
@@ -66,7 +66,7 @@ class CutoffCommand(Gate):
         "latency_max_s": 0.030,
     }
     positive = frozenset({"latency_max_s"})
-    frames = ((DIRECTION_RX, MCU_COMMAND_ID),)
+    frames = ((DIRECTION_RX, COMMAND),)
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -84,7 +84,7 @@ class CutoffCommand(Gate):
         c["speed_at_command_kmh"] = speed_kmh
 
     def on_frame(self, rec: FrameRecord) -> None:
-        v = command_values(rec)
+        v = command_values(self.icd, rec)
         if v is None or rec.sim_time_s < 0.0:
             return
         cut = _is_cutoff(*v)
@@ -299,7 +299,7 @@ class ReengageHysteresis(Gate):
     }
     positive = frozenset({"cutoff_kmh"})
     non_negative = frozenset({"hysteresis_kmh", "speed_margin_kmh", "max_toggles_per_crossing"})
-    frames = ((DIRECTION_RX, MCU_COMMAND_ID),)
+    frames = ((DIRECTION_RX, COMMAND),)
     excuse_window_s = 0.05
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
@@ -320,7 +320,7 @@ class ReengageHysteresis(Gate):
                                                     "event": "entered the hysteresis band"})
 
     def on_frame(self, rec: FrameRecord) -> None:
-        v = command_values(rec)
+        v = command_values(self.icd, rec)
         if v is None or rec.sim_time_s < 0.0:
             return
         state = v[0]

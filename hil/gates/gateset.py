@@ -71,8 +71,9 @@ class GateSet:
 
     Feed it the run's records in ``seq`` order with :meth:`on_record`
     (``RunInfo`` was given to the constructor; ``RunEnd`` goes to
-    :meth:`finish`). Records are routed by direction and frame id to the
-    gates that subscribed to them, so a call costs a few microseconds.
+    :meth:`finish`). Records are routed by direction and frame ID (the IDs of
+    the roles each gate subscribed to, from the run's binding) to the gates,
+    so a call costs a few microseconds.
     """
 
     def __init__(self, info: RunInfo) -> None:
@@ -83,12 +84,14 @@ class GateSet:
         self.gates: dict[str, Gate] = {
             name: gate_class(name)(self.ctx, self.thresholds[name], name in required)
             for name in GATE_NAMES}
-        self._routes: dict[tuple[str, int], list[Callable[[FrameRecord], None]]] = {}
+        self._routes: dict[tuple[str, int, bool], list[Callable[[FrameRecord], None]]] = {}
         self._all_frames: list[Callable[[FrameRecord], None]] = []
         self._periods: list[Callable[[PeriodRecord], None]] = []
         for gate in self.gates.values():
-            for key in gate.frames:
-                self._routes.setdefault(key, []).append(gate.on_frame)
+            for direction, role in gate.frames:
+                for m in self.ctx.icd.messages(role):
+                    self._routes.setdefault((direction, m.frame_id, m.extended), []).append(
+                        gate.on_frame)
             if gate.all_frames:
                 self._all_frames.append(gate.on_frame)
             if type(gate).on_period is not Gate.on_period:
@@ -109,7 +112,8 @@ class GateSet:
             for on_period in self._periods:
                 on_period(rec)
         elif isinstance(rec, FrameRecord):
-            for on_frame in self._routes.get((rec.direction, rec.arbitration_id), ()):
+            for on_frame in self._routes.get(
+                    (rec.direction, rec.arbitration_id, rec.is_extended_id), ()):
                 on_frame(rec)
             for on_frame in self._all_frames:
                 on_frame(rec)

@@ -1,41 +1,27 @@
-"""The ICD facts the gates read: message ids, AssistState values, the control period.
+"""What the gates know of the ICD: canonical assist codes; the rest comes from the run's binding.
 
-Kept apart from the gate machinery because they are what a binding of another DBC
-replaces (issue 11): the gates take them from here, never as literals of their own.
+Message IDs, signal names and enum raw values are the binding's (:class:`hil.icdmap.IcdMap`,
+in ``RunInfo.icd`` and so in the MCAP); a gate reads them from ``self.ctx.icd``, never
+as literals of its own. The assist states are named here by their canonical codes (the
+index in :data:`hil.icdmap.ASSIST_STATES`); :meth:`IcdMap.command_values` maps a
+command's raw AssistState onto them.
 """
 
 from __future__ import annotations
 
-import math
-
+from hil.icdmap import ASSIST_STATES, VALUE_ERRORS, IcdMap
 from hil.records import FrameRecord
 
-# ICD message ids the gates read
-MCU_COMMAND_ID = 0x110
-MCU_STATUS_ID = 0x111
-BENCH_WHEEL_ID = 0x200
-BENCH_PEDAL_ID = 0x201
-BENCH_MOTOR_ID = 0x202
-BENCH_BATTERY_ID = 0x203
-BENCH_CLOCK_ID = 0x2F0
+ASSIST_INIT = ASSIST_STATES.index("INIT")
+ASSIST_ENABLED = ASSIST_STATES.index("ENABLED")
+ASSIST_CUTOFF = ASSIST_STATES.index("CUTOFF")
+ASSIST_DERATE = ASSIST_STATES.index("DERATE")
+ASSIST_FAULT = ASSIST_STATES.index("FAULT")
 
-# ICD AssistState values
-ASSIST_INIT = 0
-ASSIST_ENABLED = 1
-ASSIST_CUTOFF = 2
-ASSIST_DERATE = 3
-ASSIST_FAULT = 4
-
-CONTROL_PERIOD_S = 0.010  # the BENCH_Clock / MCU_Command cycle (ICD)
-
-# decode errors that make a frame's signal values untrustworthy
-VALUE_ERRORS = frozenset({"BAD_CRC", "WRONG_DLC", "OUT_OF_RANGE", "ERROR_FRAME", "REMOTE_FRAME",
-                          "EXTENDED_ID", "UNKNOWN_ID"})
+__all__ = ["ASSIST_CUTOFF", "ASSIST_DERATE", "ASSIST_ENABLED", "ASSIST_FAULT", "ASSIST_INIT",
+           "VALUE_ERRORS", "command_values"]
 
 
-def command_values(rec: FrameRecord) -> tuple[int, float] | None:
-    """(AssistState, IqRequest) of a command whose values can be trusted, else None."""
-    sig = rec.signals
-    if sig is None or any(e in VALUE_ERRORS for e in rec.errors):
-        return None
-    return int(sig.get("AssistState", -1)), float(sig.get("IqRequest", math.nan))
+def command_values(icd: IcdMap, rec: FrameRecord) -> tuple[int, float] | None:
+    """(canonical AssistState, current request in A) of a trustworthy command, else None."""
+    return icd.command_values(rec.signals, rec.errors)

@@ -5,19 +5,10 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 from hil.gates.base import Gate
-from hil.gates.icd import (
-    ASSIST_FAULT,
-    BENCH_MOTOR_ID,
-    BENCH_PEDAL_ID,
-    BENCH_WHEEL_ID,
-    MCU_COMMAND_ID,
-    MCU_STATUS_ID,
-    command_values,
-)
+from hil.gates.icd import ASSIST_FAULT, command_values
+from hil.icdmap import COMMAND, STATUS, SUPERVISED
 from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunEnd
 
-SENSOR_FRAMES = {BENCH_WHEEL_ID: "BENCH_Wheel", BENCH_PEDAL_ID: "BENCH_Pedal",
-                 BENCH_MOTOR_ID: "BENCH_Motor"}
 IQ_ZERO_A = 0.005  # half an IqRequest step (0.01 A): "IqRequest = 0" on the wire
 FAULT_CODE_WINDOW_S = 1.0  # a FaultCode this long after a loss's start is reported with it
 
@@ -48,13 +39,15 @@ class SensorTimeoutReaction(Gate):
     }
     positive = frozenset({"reaction_max_s"})
     non_negative = frozenset({"min_loss_s"})
-    frames = ((DIRECTION_RX, MCU_COMMAND_ID), (DIRECTION_RX, MCU_STATUS_ID),
-              (DIRECTION_TX, BENCH_WHEEL_ID), (DIRECTION_TX, BENCH_PEDAL_ID),
-              (DIRECTION_TX, BENCH_MOTOR_ID))
+    frames = ((DIRECTION_RX, COMMAND), (DIRECTION_RX, STATUS),
+              (DIRECTION_TX, SUPERVISED))
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        names = set(SENSOR_FRAMES.values())
+        self.sensor_frames = {m.frame_id: m.name for m in self.icd.messages(SUPERVISED)}
+        self.status_id = self.icd.status.frame_id
+        self.fault_code = self.icd.fault_code_signal or ""
+        names = set(self.sensor_frames.values())
         self.losses: list[dict[str, Any]] = []
         self.ignored: list[dict[str, Any]] = []
         for inj in sorted(self.ctx.info.injections, key=lambda i: (i.from_s, i.message)):
@@ -72,8 +65,8 @@ class SensorTimeoutReaction(Gate):
         t = rec.sim_time_s
         if t < 0.0:
             return
-        if rec.arbitration_id == MCU_STATUS_ID:
-            code = (rec.signals or {}).get("FaultCode")
+        if rec.direction == DIRECTION_RX and rec.arbitration_id == self.status_id:
+            code = (rec.signals or {}).get(self.fault_code)
             if code and not rec.errors:
                 for loss in self.losses:
                     if (loss["fault_code"] is None
@@ -83,12 +76,12 @@ class SensorTimeoutReaction(Gate):
         if not self.open:
             return
         if rec.direction == DIRECTION_TX:
-            name = SENSOR_FRAMES[rec.arbitration_id]
+            name = self.sensor_frames[rec.arbitration_id]
             for loss in self.open:
                 if loss["message"] == name and loss["from_s"] <= t < loss["to_s"]:
                     loss["frames_sent_during_loss"] += 1
         else:
-            v = command_values(rec)
+            v = command_values(self.icd, rec)
             if v is None or v[0] != ASSIST_FAULT or abs(v[1]) >= IQ_ZERO_A:
                 return
             for loss in self.open:

@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 from hil.gates.base import Gate
-from hil.gates.icd import CONTROL_PERIOD_S
 from hil.records import PeriodRecord
 from hil.units import ZERO_C_K
 
@@ -49,7 +48,7 @@ class WindingLimit(Gate):
             "peak_winding_temp_c": (self.peak_k - ZERO_C_K if self.peak_k is not None
                                     else None),
             "peak_time_s": self.peak_time_s,
-            "time_above_s": self.periods_above * CONTROL_PERIOD_S,
+            "time_above_s": self.periods_above * self.icd.control_period_s,
             "margin_k": (self.th["winding_max_k"] - self.peak_k if self.peak_k is not None
                          else None),
         }

@@ -102,7 +102,7 @@ def write_reports(mcap_path: str | Path, out_dir: str | Path,
         }
     run = RunEvidence(summary=summary, metadata=run.metadata, periods=run.periods,
                       frames=run.frames, attachments=run.attachments,
-                      live_agrees=run.live_agrees)
+                      live_agrees=run.live_agrees, icd=run.icd)
     rendered = render_report(run, base, generated_utc=generated, hostname=socket.gethostname())
     _prepare_out_dir(out)
     write_rendered(out, summary, rendered)

@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from hil.icdmap import IcdMap
 from hil.records import FrameRecord, PeriodRecord
 from hil.report.html import BaselineView, render_html
 from hil.report.junit import junit_xml
@@ -32,6 +33,7 @@ class RunEvidence:
     frames: Sequence[FrameRecord]
     attachments: Mapping[str, bytes] = field(default_factory=dict)
     live_agrees: bool | None = None  # offline gates == the live summary in the MCAP (None: none)
+    icd: IcdMap | None = None  # the run's binding (None: the bench's own ICD)
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,7 +47,7 @@ def render_report(run: RunEvidence, baseline: RunEvidence | None = None,
     """``report.html`` and ``junit.xml`` of ``run`` (compared with ``baseline`` if given)."""
     summary = run.summary
     plant = plant_series(run.periods)
-    cmd = command_series(run.frames)
+    cmd = command_series(run.frames, run.icd)
     th = thresholds_from_summary(summary.get("gates", {}) or {})
     plots = all_plots(plant, cmd, th, str(summary.get("time_mode", "")),
                       summary.get("gates", {}) or {})

@@ -60,8 +60,9 @@ def load_evidence(mcap_path: str | Path, mcap_label: str | None = None) -> RunEv
     command = log.metadata.get("controller", {}).get("command", EXTERNAL)
     summary: dict[str, Any] = build_summary(
         log.info, log.end, result, dut_command=command,
-        firmware_version=firmware_version(frames),
+        firmware_version=firmware_version(frames, log.info.icd),
         mcap_path=str(path) if mcap_label is None else mcap_label)
     agrees = _live_agrees(path, summary, log.summary)
     return RunEvidence(summary=summary, metadata=log.metadata, periods=periods, frames=frames,
-                       attachments=dict(log.attachments), live_agrees=agrees)
+                       attachments=dict(log.attachments), live_agrees=agrees,
+                       icd=log.info.icd)

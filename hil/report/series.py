@@ -1,8 +1,9 @@
 """Time series for the report's plots, taken from a run's records.
 
 The plant's 100 Hz :class:`~hil.records.PeriodRecord` stream becomes numpy
-arrays; the controller's ``MCU_Command`` frames become the assist-state
-series that shades the speed plot. A long run (the 1800 s soak is 180,000
+arrays; the controller's command frames (the binding's ``[command]``:
+``MCU_Command`` in the bench's own ICD) become the assist-state series that
+shades the speed plot. A long run (the 1800 s soak is 180,000
 periods) is decimated for plotting by :func:`minmax_decimate`, which keeps
 the minimum and the maximum of every bucket so that no peak disappears.
 """
@@ -18,6 +19,8 @@ from operator import attrgetter
 import numpy as np
 import numpy.typing as npt
 
+from hil.icdmap import ASSIST_STATES as ICD_ASSIST_STATES
+from hil.icdmap import IcdMap
 from hil.records import DIRECTION_RX, FrameRecord, PeriodRecord
 
 logger = logging.getLogger(__name__)
@@ -25,11 +28,8 @@ logger = logging.getLogger(__name__)
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-COMMAND_MESSAGE = "MCU_Command"
-STATUS_MESSAGE = "MCU_Status"
-
-# AssistState values of the ICD (MCU_Command.AssistState)
-ASSIST_STATES: dict[int, str] = {0: "INIT", 1: "ENABLED", 2: "CUTOFF", 3: "DERATE", 4: "FAULT"}
+# the canonical assist codes (hil.icdmap.ASSIST_STATES) by name, for the plot legend
+ASSIST_STATES: dict[int, str] = dict(enumerate(ICD_ASSIST_STATES))
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,39 +110,49 @@ def plant_series(periods: Sequence[PeriodRecord]) -> PlantSeries:
     )
 
 
-def _is_valid_command(f: FrameRecord) -> bool:
-    return (f.message == COMMAND_MESSAGE and f.direction == DIRECTION_RX
-            and not f.errors and f.signals is not None
-            and "AssistState" in f.signals and "IqRequest" in f.signals)
+def _icd(icd: IcdMap | None) -> IcdMap:
+    if icd is not None:
+        return icd
+    from hil.binding import default
+
+    return default().icd
 
 
-def command_series(frames: Iterable[FrameRecord]) -> CommandSeries:
-    """AssistState and IqRequest of every valid ``MCU_Command`` the bench received.
+def command_series(frames: Iterable[FrameRecord], icd: IcdMap | None = None) -> CommandSeries:
+    """Assist state (canonical code) and current request (A) of every valid command received.
 
     Frames with decode errors (bad CRC, stale counter) are left out: they are
-    what ``e2e_integrity`` counts, not what the controller meant.
+    what ``e2e_integrity`` counts, not what the controller meant. ``icd``: the run's
+    binding (default: the bench's own ICD).
     """
+    m = _icd(icd)
+    name, state_signal, current_signal = m.command.name, m.assist_state_signal, m.current_signal
     t: list[float] = []
     state: list[int] = []
     iq: list[float] = []
     for f in frames:
-        if _is_valid_command(f):
-            assert f.signals is not None
+        sig = f.signals
+        if (f.message == name and f.direction == DIRECTION_RX and not f.errors
+                and sig is not None and state_signal in sig and current_signal in sig):
             t.append(f.sim_time_s)
-            state.append(int(f.signals["AssistState"]))
-            iq.append(float(f.signals["IqRequest"]))
+            state.append(m.assist_code(sig[state_signal]))
+            iq.append(m.current_a(sig))
     return CommandSeries(time_s=np.asarray(t, dtype=np.float64),
                          assist_state=np.asarray(state, dtype=np.int64),
                          iq_request_a=np.asarray(iq, dtype=np.float64))
 
 
-def firmware_version(frames: Iterable[FrameRecord]) -> int | None:
-    """The last ``FirmwareVersion`` the controller reported in ``MCU_Status``, or None."""
+def firmware_version(frames: Iterable[FrameRecord], icd: IcdMap | None = None) -> int | None:
+    """The last firmware version the controller reported in its status, or None."""
+    m = _icd(icd)
+    name, signal = m.status.name, m.firmware_version_signal
     version: int | None = None
+    if signal is None:
+        return None
     for f in frames:
-        if (f.message == STATUS_MESSAGE and not f.errors and f.signals is not None
-                and "FirmwareVersion" in f.signals):
-            version = int(f.signals["FirmwareVersion"])
+        if (f.message == name and not f.errors and f.signals is not None
+                and signal in f.signals):
+            version = int(f.signals[signal])
     return version
 
 
