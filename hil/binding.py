@@ -280,17 +280,7 @@ def _sensor(file: Path, db: Database, bench: str, quantity: str, entry: Any) -> 
     _, signal = _ref(file, db, f"{key}.signal", ref, bench)
     message_name, signal_name = ref.split(".", 1)
     unit_text = _text(file, entry, f"{key}.unit", "unit") if entry.get("unit") != "" else ""
-    unit = canonical(unit_text)
-    if unit is None:
-        raise BindingError(file, f"{key}.unit", f"unknown unit {unit_text!r}; the bench knows "
-                           f"{', '.join(UNITS)}")
-    if UNITS[unit].dimension != UNITS[q.unit].dimension:
-        raise BindingError(file, f"{key}.unit", f"{quantity} is a {UNITS[q.unit].dimension}; "
-                           f"{unit!r} is a {UNITS[unit].dimension}")
-    declared = canonical(signal.unit or "")
-    if signal.unit and declared != unit:
-        raise BindingError(file, f"{key}.unit", f"{ref} carries {signal.unit!r} in the DBC, "
-                           f"not {unit!r}")
+    unit = _unit(file, key, ref, signal, quantity, q.unit, unit_text)
     scale, offset = conversion(q.unit, unit)
     return SensorBinding(quantity, message_name, signal_name, unit, q.column, scale, offset,
                          q.wraps)
@@ -340,17 +330,7 @@ def _fields(file: Path, db: Database, sender: str, table: str, entries: dict[str
             out[role] = FieldBinding(role, message.name, signal.name, None,
                                      values=_states(file, key, signal, spec, entry))
             continue
-        unit_text = entry.get("unit", spec.unit)
-        unit = canonical(unit_text) if isinstance(unit_text, str) else None
-        if unit is None:
-            raise BindingError(file, f"{key}.unit", f"unknown unit {unit_text!r}; the bench "
-                               f"knows {', '.join(UNITS)}")
-        if UNITS[unit].dimension != UNITS[spec.unit].dimension:
-            raise BindingError(file, f"{key}.unit", f"{role} is a {UNITS[spec.unit].dimension}"
-                               f"; {unit!r} is a {UNITS[unit].dimension}")
-        if signal.unit and canonical(signal.unit) != unit:
-            raise BindingError(file, f"{key}.unit", f"{ref} carries {signal.unit!r} in the DBC, "
-                               f"not {unit!r}")
+        unit = _unit(file, key, ref, signal, role, spec.unit, entry.get("unit", spec.unit))
         scale, offset = conversion(spec.unit, unit)
         out[role] = FieldBinding(role, message.name, signal.name, unit, scale, offset)
     for role, spec in roles.items():
@@ -524,3 +504,20 @@ def _icd(file: Path, db: Database, bench: str, sensors: tuple[SensorBinding, ...
         clock_counter_signal=clock_counter,
         run_state_signal=clock["run_state"].signal if clock else None,
         run_state_raw=dict(clock["run_state"].values or {}) if clock else {})
+
+
+def _unit(file: Path, key: str, ref: str, signal: Any, quantity: str, wanted: str,
+          unit_text: Any) -> str:
+    """The canonical unit a binding names for ``signal``, checked against the quantity's
+    dimension (``wanted`` is the bench's unit of it) and the unit the DBC declares."""
+    unit = canonical(unit_text) if isinstance(unit_text, str) else None
+    if unit is None:
+        raise BindingError(file, f"{key}.unit", f"unknown unit {unit_text!r}; the bench knows "
+                           f"{', '.join(UNITS)}")
+    if UNITS[unit].dimension != UNITS[wanted].dimension:
+        raise BindingError(file, f"{key}.unit", f"{quantity} is a {UNITS[wanted].dimension}; "
+                           f"{unit!r} is a {UNITS[unit].dimension}")
+    if signal.unit and canonical(signal.unit) != unit:
+        raise BindingError(file, f"{key}.unit", f"{ref} carries {signal.unit!r} in the DBC, "
+                           f"not {unit!r}")
+    return unit

@@ -315,10 +315,11 @@ class Executive:
             if self.stop_requested:
                 raise ControllerError("interrupted while waiting for the controller")
             if not self.dut_alive():
-                raise ControllerError("the controller exited before its first MCU_Command")
+                raise ControllerError(f"the controller exited before its first {self._command}")
             if (self.clock_ns() - start) / 1e9 > self.cfg.start_timeout_s:
                 raise ControllerError(
-                    f"no MCU_Command from the controller within {self.cfg.start_timeout_s:.0f} s "
+                    f"no {self._command} from the controller within "
+                    f"{self.cfg.start_timeout_s:.0f} s "
                     f"(sent {self.counters.frames_tx} frames, received "
                     f"{self.counters.frames_rx}); is it on the same bus and channel?")
 

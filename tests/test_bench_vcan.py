@@ -9,6 +9,8 @@ user-mode Linux kernel when this kernel has no CAN). Shown here:
 - a fault variant (``over-cap``) FAILS its gate there too;
 - a controller DBC with its own sensor signals (``examples/customer_sensors``), bound on
   both sides, PASSES ``reference_cycle`` there, its frames decoded by cantools;
+- the customer ICD of ``examples/customer_dbc`` (29-bit IDs, Motorola, short frames, a
+  torque request, CRC-8 SAE J1850) PASSES there and its over-cap variant FAILS;
 - ``cansend`` injects, during a run, a frame with a bad CRC, one with a wrong DLC and
   one with an unknown ID: the run goes on, and each shows in the bench's figures and in
   the MCAP.
@@ -56,10 +58,16 @@ def summary(out: Path) -> dict[str, Any]:
 
 
 def run_recorded(argv: list[str], log_path: Path) -> subprocess.CompletedProcess[str]:
-    """Run ``argv`` while ``candump -L vcan0`` records the bus into ``log_path``."""
+    """Run ``argv`` while ``candump -L vcan0`` records the bus into ``log_path``.
+
+    candump gets an 8 MiB socket receive buffer (``-r``; it may force it as root): with
+    the default one it was seen to lose 15 of 31 210 frames of a LOCKSTEP run (a burst
+    of some 2,500 frames per second) on a loaded machine, the kernel dropping them at
+    its socket.
+    """
     candump = needs("candump")
     with open(log_path, "w") as log_file:
-        dump = subprocess.Popen([candump, "-L", "vcan0"], stdout=log_file,
+        dump = subprocess.Popen([candump, "-L", "-r", str(8 << 20), "vcan0"], stdout=log_file,
                                 stderr=subprocess.PIPE)
         try:
             time.sleep(0.5)
@@ -164,3 +172,37 @@ def test_a_customer_binding_passes_over_vcan(tmp_path: Path) -> None:
     frame = bytes.fromhex(wheel[len(wheel) // 2].split("#")[1])
     decoded = db.decode_message(0x200, frame)
     assert "VehicleSpeed" in decoded and 0.0 < decoded["VehicleSpeed"] < 12.0  # m/s
+
+
+def test_a_customer_icd_passes_and_its_fault_variant_fails_over_vcan(tmp_path: Path) -> None:
+    """examples/customer_dbc over real SocketCAN: 29-bit command frames on vcan0 with a
+    CRC-8 SAE J1850 in byte 7 (checked here against crccheck), 4-byte sensor frames; the
+    over-cap variant FAILS current_cap."""
+    from crccheck.crc import Crc8SaeJ1850
+
+    binding = REPO / "examples" / "customer_dbc" / "drive.binding.toml"
+
+    def argv(out: Path, fault: str = "") -> list[str]:
+        a = run_argv("reference_cycle", out)
+        a[a.index("--controller") + 1] = (f"{CONTROLLER} --binding {binding}"
+                                          + (f" --fault {fault}" if fault else ""))
+        return [*a, "--binding", str(binding)]
+
+    log_path = tmp_path / "candump.log"
+    proc = run_recorded(argv(tmp_path / "run"), log_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert summary(tmp_path / "run")["verdict"] == "PASS"
+    lines = log_path.read_text().splitlines()
+    commands = [bytes.fromhex(x.split("#")[1]) for x in lines if " vcan0 18FF1001#" in x]
+    speeds = [bytes.fromhex(x.split("#")[1]) for x in lines if " vcan0 300#" in x]
+    assert len(commands) > 5000 and len(speeds) > 5000
+    assert all(len(f) == 8 and f[7] == Crc8SaeJ1850.calc(f[:7] + b"\x5a") for f in commands)
+    assert all(len(f) == 4 for f in speeds)
+    db = cantools.database.load_file(str(binding.parent / "drive.dbc"))
+    decoded = db.decode_message(0x18FF1001, commands[len(commands) // 2])
+    assert {"TorqueReq", "AssistMode", "SyncEcho"} <= set(decoded)
+    proc = subprocess.run(argv(tmp_path / "over", "over-cap"), capture_output=True,
+                          text=True, timeout=1800)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    result = summary(tmp_path / "over")
+    assert result["verdict"] == "FAIL" and result["gates"]["current_cap"]["verdict"] == "FAIL"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -62,12 +63,60 @@ def test_the_default_binding_binds_every_sensor_quantity_of_the_icd() -> None:
      "node 'RIG' is not in ebike.dbc"),
     ("version = 1", "version = 7", "binding.version", "this bench reads version 1"),
     ('dbc = "ebike.dbc"', 'dbc = "other.dbc"', "binding.dbc", "other.dbc"),
+    # the controller's side and the clock
+    ('"MCU_Command.AssistState"', '"MCU_Cmd.AssistState"', "command.assist_state.signal",
+     "message 'MCU_Cmd' is not in the DBC"),
+    ('"MCU_Status.FaultCode"', '"MCU_Status.ErrorCode"', "status.fault_code.signal",
+     "MCU_Status has no signal 'ErrorCode'"),
+    ('"MCU_Command.IqRequest", unit = "A"', '"MCU_Command.IqRequest", unit = "amps"',
+     "command.current_request.unit", "unknown unit 'amps'"),
+    ('"MCU_Command.IqRequest", unit = "A"', '"MCU_Command.IqRequest", unit = "mA"',
+     "command.current_request.unit", "carries 'A' in the DBC, not 'mA'"),
+    ('"MCU_Command.IqRequest", unit = "A"', '"MCU_Command.IqRequest", unit = "Nm"',
+     "command.current_request.unit", "current_request is a current; 'Nm' is a torque"),
+    ('current_request = { signal = "MCU_Command.IqRequest", unit = "A" }',
+     'torque_request = { signal = "MCU_Command.AssistTorqueRequest", unit = "Nm" }',
+     "command.torque_request.nm_per_a", "must be a number > 0"),
+    ('current_request = { signal = "MCU_Command.IqRequest", unit = "A" }', '',
+     "command", "needs exactly one of current_request (A) and torque_request"),
+    ('assist_state = "MCU_Command.AssistState"',
+     'assist_state = { signal = "MCU_Command.AssistState", values = { CUTOFF = "CUT" } }',
+     "command.assist_state.values.CUTOFF", "AssistState has no value named 'CUT'"),
+    ('assist_state = "MCU_Command.AssistState"',
+     'assist_state = { signal = "MCU_Command.AssistState", values = { TURBO = "X" } }',
+     "command.assist_state.values.TURBO", "not a state the bench knows"),
+    ('assist_state = "MCU_Command.AssistState"', 'assist_state = "MCU_Command.IqRequest"',
+     "command.assist_state.signal", "IqRequest has no value table in the DBC"),
+    ('clock_echo = "MCU_Command.ClockCounterEcho"', 'clock_echo = "MCU_Status.FaultCode"',
+     "command", "they must share one"),
+    ('run_state = "BENCH_Clock.RunState"', 'run_state = "MCU_Status.FaultCode"',
+     "clock.run_state.signal", "MCU_Status is sent by MCU, not by BENCH"),
+    ('sim_time = { signal = "BENCH_Clock.SimTime", unit = "ms" }', '',
+     "clock.sim_time", "missing; the bench needs it"),
+    ('[clock]\nrun_state', '[clock]\nspeed = "BENCH_Clock.SimTime"\nrun_state', "clock.speed",
+     "not a [clock] quantity"),
+    # E2E
+    ('# E2E: every message', '[e2e.MCU_Command]\nprofile = "autosar_p5"\n# E2E: every message',
+     "e2e.MCU_Command.profile", "'autosar_p5' is not one of autosar_p2, crc8_sae_j1850, none"),
+    ('# E2E: every message', '[e2e.MCU_Cmd]\nprofile = "none"\n# E2E: every message',
+     "e2e.MCU_Cmd", "message 'MCU_Cmd' is not in the DBC"),
+    ('# E2E: every message', '[e2e.MCU_Command]\nprofile = "crc8_sae_j1850"\n'
+     'crc = "MCU_Command_CRC"\nbytes = [0, 1, 2]\n# E2E: every message',
+     "e2e.MCU_Command", "byte 0 is not a byte of MCU_Command other than its CRC byte 0"),
+    ('# E2E: every message', '[e2e.MCU_Command]\nprofile = "crc8_sae_j1850"\n'
+     'crc = "AssistState"\nbytes = [1, 2]\n# E2E: every message',
+     "e2e.MCU_Command", "must be one whole unsigned byte"),
+    ('# E2E: every message', '[e2e.MCU_Command]\nprofile = "autosar_p2"\n'
+     'crc = "IqRequest"\n# E2E: every message',
+     "e2e.MCU_Command", "E2E signal IqRequest must be 0|8@1+"),
+    ('# E2E: every message', '[e2e.BENCH_Clock]\nprofile = "none"\n# E2E: every message',
+     "clock", "BENCH_Clock has no alive counter"),
 ])
 def test_a_wrong_binding_names_the_key_and_what_it_could_not_find(
         tmp_path: Path, old: str, new: str, key: str, fragment: str,
         capsys: pytest.CaptureFixture[str]) -> None:
     path = _edited(tmp_path, old, new)
-    with pytest.raises(BindingError, match=key.replace(".", r"\.")) as caught:
+    with pytest.raises(BindingError, match=re.escape(key)) as caught:
         load(path)
     assert caught.value.key == key
     assert fragment in str(caught.value)

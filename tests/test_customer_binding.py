@@ -8,13 +8,13 @@ bus carry the plant's values in the bound units.
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
+from bound_run import run_bound
 
 from hil.mcaplog.reader import read_run
 
@@ -27,15 +27,7 @@ GROUP = "239.74.163.11"
 
 def _run(out: Path, fault: str | None = None) -> tuple[subprocess.CompletedProcess[str],
                                                        dict[str, Any]]:
-    controller = (f"{sys.executable} -m hil.controller.main --binding {BINDING}"
-                  + (f" --fault {fault}" if fault else ""))
-    proc = subprocess.run(
-        [sys.executable, "-m", "hil.cli.main", "run", "--scenario", "reference_cycle",
-         "--binding", str(BINDING), "--controller", controller, "--interface",
-         "udp_multicast", "--channel", GROUP, "--time-mode", "lockstep", "--out", str(out),
-         "--quiet", "--no-report"], capture_output=True, text=True, timeout=900,
-        stdin=subprocess.DEVNULL)
-    return proc, json.loads((out / "summary.json").read_text())
+    return run_bound(BINDING, out, GROUP, fault)
 
 
 def test_the_reference_controller_bound_to_the_customer_dbc_passes(tmp_path: Path) -> None:

@@ -314,8 +314,9 @@ class ControllerLoop:
             return False
         self.tx_frames += 1
         every = self.options.bad_crc_every
-        if every and self.tx_frames % every == 0:
-            msg.data[self.codec.protection(name).crc_byte] ^= BAD_CRC_XOR
+        protection = self.codec.protection(name)
+        if every and self.tx_frames % every == 0 and protection.has_crc:
+            msg.data[protection.crc_byte] ^= BAD_CRC_XOR  # a frame without a CRC is sent as is
             self.summary.frames_corrupted += 1
         try:
             self.bus.send(msg)

@@ -209,7 +209,8 @@ class CommandTiming(Gate):
         entry = {"from_s": from_s, "to_s": to_s if closed else None, "gap_s": to_s - from_s}
         if len(self.gaps) < MAX_LISTED:
             self.gaps.append(entry)
-        self.violate(seq, to_s, {"problem": "no MCU_Command for longer than max_gap_s",
+        self.violate(seq, to_s, {"problem": f"no {self.icd.command.name} for longer than "
+                                            "max_gap_s",
                                  "last_command_s": from_s, "gap_s": to_s - from_s,
                                  "max_gap_s": self.th["max_gap_s"]},
                      window_s=to_s - from_s)

@@ -154,8 +154,9 @@ class LockstepPacer:
         self.timeouts += 1
         if self._recently_answered:
             commands = self.loop.commands
-            log.warning("LOCKSTEP: no MCU_Command echoing clock %d at %.2f s (%s)",
-                        commands.awaiting_echo, self.loop.sim_ms / 1000.0, self._why)
+            log.warning("LOCKSTEP: no %s echoing clock %d at %.2f s (%s)",
+                        commands.icd.command.name, commands.awaiting_echo,
+                        self.loop.sim_ms / 1000.0, self._why)
             self.loop.warn(f"lockstep: no answer to clock {commands.awaiting_echo} ({self._why})")
         self._recently_answered = False
 

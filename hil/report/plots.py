@@ -96,7 +96,7 @@ def speed_plot(plant: PlantSeries, cmd: CommandSeries, th: Thresholds) -> Plot:
     ax.grid(True, linewidth=0.3)
     caption = (
         "True (plant) speed over the run. The background colour is the AssistState the "
-        "controller commanded in MCU_Command (green ENABLED, orange CUTOFF, yellow DERATE, "
+        "controller commanded (green ENABLED, orange CUTOFF, yellow DERATE, "
         f"red FAULT, grey INIT). Read: above the solid {th.cutoff_speed_kmh:g} km/h line the "
         "background must be orange (cutoff), and assist may turn green again only below the "
         f"dashed {th.reengage_speed_kmh:g} km/h line. Triangles mark the exact 25 km/h "

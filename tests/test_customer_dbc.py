@@ -1,0 +1,79 @@
+"""A controller team's own ICD end to end (examples/customer_dbc), over udp_multicast sealed.
+
+The bench and the reference controller both read ``drive.binding.toml``: 29-bit IDs,
+Motorola signals, frames of 4 to 8 bytes, a torque request in Nm, a CRC-8 SAE J1850 in
+byte 7 on the command and the clock only, enum names of its own. ``reference_cycle``
+PASSES; a controller over the cap FAILS ``current_cap``; one with bad CRCs FAILS
+``e2e_integrity``; ``hil check`` judges the MCAP with the binding stored in it.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from bound_run import run_bound
+
+from hil.binding import load
+from hil.mcaplog.reader import read_run
+
+pytestmark = [pytest.mark.sealed, pytest.mark.heavy]
+
+REPO = Path(__file__).resolve().parent.parent
+BINDING = REPO / "examples" / "customer_dbc" / "drive.binding.toml"
+GROUP = "239.74.163.12"
+
+
+def _run(out: Path, fault: str | None = None) -> tuple[subprocess.CompletedProcess[str],
+                                                       dict[str, Any]]:
+    return run_bound(BINDING, out, GROUP, fault)
+
+
+def test_the_reference_controller_bound_to_the_customer_icd_passes(tmp_path: Path) -> None:
+    proc, summary = _run(tmp_path / "run")
+    assert proc.returncode == 0 and summary["verdict"] == "PASS", proc.stdout + proc.stderr
+    for gate in ("cutoff_command", "cutoff_torque", "current_cap", "e2e_integrity",
+                 "command_timing", "energy_audit", "bench_health"):
+        assert summary["gates"][gate]["verdict"] == "PASS", gate
+    log = read_run(summary["mcap"])
+    assert log.info.icd == load(BINDING).icd  # the map the gates ran with, in the MCAP
+    commands = [f for f in log.frames if f.message == "DU_TorqueCmd"]
+    sync = [f for f in log.frames if f.message == "HIL_Sync"]
+    speed = [f for f in log.frames if f.message == "HIL_Speed"]
+    assert commands and all(f.is_extended_id and f.arbitration_id == 0x18FF1001
+                            and f.dlc == 8 for f in commands)
+    assert speed and all(f.dlc == 4 and not f.is_extended_id for f in speed)
+    assert not any(f.errors for f in commands if f.sim_time_s >= 0)
+    # the controller answered every clock with its counter in SyncEcho
+    running = [f for f in commands if f.sim_time_s > 0]
+    assert {int(f.signals["SyncEcho"]) for f in running} == set(range(16))
+    assert summary["gates"]["command_timing"]["figures"]["commands"] == len(
+        [f for f in sync if f.sim_time_s >= 0 and f.signals["Phase"] == 1.0])
+    # the torque request is the law's current times 0.42 Nm/A: the cap shows up at 12 Nm
+    peak_nm = max(abs(f.signals["TorqueReq"]) for f in running)
+    assert peak_nm == pytest.approx(28.57 * 0.42, abs=0.001)
+    assert summary["gates"]["current_cap"]["figures"]["peak_iq_request_abs_a"] == \
+        pytest.approx(peak_nm / 0.42, abs=1e-3)
+    # hil check judges the MCAP alone (the binding stored in it) and agrees
+    check = subprocess.run([sys.executable, "-m", "hil.cli.main", "check", summary["mcap"]],
+                           capture_output=True, text=True, timeout=600)
+    assert check.returncode == 0, check.stdout + check.stderr
+    assert "stored summary reproduced" in check.stdout
+
+
+def test_a_controller_over_the_cap_fails_current_cap(tmp_path: Path) -> None:
+    proc, summary = _run(tmp_path / "over", fault="over-cap")
+    assert proc.returncode == 1 and summary["verdict"] == "FAIL", proc.stdout + proc.stderr
+    assert summary["gates"]["current_cap"]["verdict"] == "FAIL"
+    assert summary["gates"]["e2e_integrity"]["verdict"] == "PASS"
+
+
+def test_bad_crcs_in_byte_7_fail_e2e_integrity(tmp_path: Path) -> None:
+    proc, summary = _run(tmp_path / "crc", fault="bad-crc=50")
+    assert proc.returncode == 1 and summary["verdict"] == "FAIL", proc.stdout + proc.stderr
+    e2e = summary["gates"]["e2e_integrity"]
+    assert e2e["verdict"] == "FAIL" and e2e["figures"]["bad_crc"] > 0
+    assert set(e2e["figures"]["by_message"]) == {"DU_TorqueCmd.bad_crc"}  # DU_State has none
