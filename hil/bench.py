@@ -134,6 +134,7 @@ def run_bench(opts: BenchOptions) -> BenchResult:
     sc = opts.scenario
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     binding = opts.binding if opts.binding is not None else default_binding()
+    binding.check_time_mode(opts.time_mode)
     codec = Codec.load(binding.dbc_path, binding.protections)
     info = RunInfo(
         scenario=sc.name, time_mode=opts.time_mode, time_scale=opts.time_scale,

@@ -34,7 +34,14 @@ from cantools.database.can import Database
 
 from hil.errors import ConfigError, DbcError
 from hil.icdmap import ASSIST_STATES, FAULT_CODES, RUN_STATES, TIME_MODES, BoundMessage, IcdMap
-from hil.protection import PROFILES, Protection, autosar_p2, crc8_sae_j1850, data_id_attribute
+from hil.protection import (
+    PROFILES,
+    Protection,
+    autosar_p1,
+    autosar_p2,
+    crc8_sae_j1850,
+    data_id_attribute,
+)
 from hil.protection import from_dbc as protection_from_dbc
 from hil.resources import shipped_dir
 from hil.units import UNITS, canonical, conversion
@@ -179,6 +186,12 @@ class Binding:
     @property
     def clock_message(self) -> str | None:
         return self.icd.clock.name if self.icd.clock is not None else None
+
+    def check_time_mode(self, time_mode: str) -> None:
+        """ConfigError when this binding cannot run ``time_mode`` (no clock: REALTIME only)."""
+        if self.clock is None and time_mode != "REALTIME":
+            raise BindingError(self.path, "clock", f"none: its controller runs REALTIME only, "
+                               f"not {time_mode} (--time-mode realtime)")
 
 
 _TOP = {"binding": {"version", "dbc", "bench_node", "controller_node"}, "sensors": None,
@@ -387,7 +400,7 @@ def _request(file: Path, entries: dict[str, Any], command: dict[str, FieldBindin
     return float(value)
 
 
-_E2E_KEYS = {"profile", "crc", "counter", "data_id", "bytes"}
+_E2E_KEYS = {"profile", "crc", "counter", "data_id", "bytes", "data_id_mode"}
 
 
 def _protections(file: Path, db: Database, table: Any) -> dict[str, Protection]:
@@ -424,16 +437,21 @@ def _protection(file: Path, key: str, message: Any, entry: Any) -> Protection:
     if data_id_value == "attribute":
         data_id = data_id_attribute(message)
     elif isinstance(data_id_value, int) and not isinstance(data_id_value, bool) \
-            and 0 <= data_id_value <= 0xFF:
+            and 0 <= data_id_value <= (0xFFFF if profile == "autosar_p1" else 0xFF):
         data_id = data_id_value
     else:
-        raise BindingError(file, f"{key}.data_id", 'must be a byte (0..255) or "attribute" '
+        size = "16-bit number" if profile == "autosar_p1" else "byte (0..255)"
+        raise BindingError(file, f"{key}.data_id", f'must be a {size} or "attribute" '
                            f"(the message's E2EDataId), got {data_id_value!r}")
+    if "data_id_mode" in entry and profile != "autosar_p1":
+        raise BindingError(file, f"{key}.data_id_mode", "only autosar_p1 has one")
     crc = entry.get("crc", f"{message.name}_CRC")
     counter = entry.get("counter", f"{message.name}_Counter")
+    if profile in ("autosar_p1", "autosar_p2") and "bytes" in entry:
+        raise BindingError(file, f"{key}.bytes", f"{profile} covers bytes 1..n-1; no bytes")
+    if profile == "autosar_p1":
+        return autosar_p1(message, crc, counter, data_id, entry.get("data_id_mode", "both"), key)
     if profile == "autosar_p2":
-        if "bytes" in entry:
-            raise BindingError(file, f"{key}.bytes", "autosar_p2 covers bytes 1..7; no bytes")
         return autosar_p2(message, crc, counter, data_id, key)
     covered = entry.get("bytes")
     if not isinstance(covered, list) or not all(isinstance(b, int) for b in covered):

@@ -19,6 +19,10 @@ RunState IDLE every control period (wall clock) until the controller's first
 ``MCU_Command`` arrives; those frames are logged with negative sim times (the
 wall time before the scenario clock started). Then the pacer runs the
 scenario; RunState STOPPED (three clock frames, one period apart) ends it.
+
+The names are those of the bench's own ICD: every message and signal comes from the
+binding (:mod:`hil.binding`). A binding without a clock frame runs REALTIME only: the
+IDLE phase sends the sensor frames alone, and the end is three silent periods.
 """
 
 from __future__ import annotations
@@ -122,17 +126,17 @@ class Executive:
         self._read_drops = transport_drops
         self._drops_seen = (0, 0)
         bound = binding if binding is not None else default_binding()
-        if bound.clock is None:
-            raise ConfigError(f"binding {bound.path} has no [clock]: this bench drives a "
-                              "controller through its clock frame (a clockless REALTIME "
-                              "controller is not supported yet)")
+        if bound.clock is None and config.time_mode != "REALTIME":
+            raise ConfigError(f"binding {bound.path} has no [clock]: its controller runs "
+                              f"REALTIME only, not {config.time_mode}")
         self.binding = bound
         self._command = bound.command_message
         self._status = bound.status_message
         version = bound.status.get("firmware_version")
         self._version_signal = version.signal if version is not None else None
         self.schedule = Schedule.from_codec(codec, config.tick_s, bound)
-        self.clock = ClockSignals(codec, bound)
+        # None: a controller without a clock frame (REALTIME only); it keeps its own time
+        self.clock = ClockSignals(codec, bound) if bound.clock is not None else None
         self.mapper = SignalMapper(codec, stepper.index, bound)
         self.columns = PeriodColumns(stepper.index)
         self.counters = Counters()
@@ -141,7 +145,7 @@ class Executive:
         self.dropouts = DropoutPlan(config.injections)
         self.watch = ControllerWatch(dut_pid) if dut_pid is not None else None
         self._wait_seen_ns = 0
-        self.port = FramePort(bus, codec, self.clock.message, sim_time_s=self._frame_time_s,
+        self.port = FramePort(bus, codec, bound.clock_message, sim_time_s=self._frame_time_s,
                               on_tx=self.recorder.frame, on_rx=self._on_rx,
                               clock_ns=clock_ns, counters=self.counters)
         self.transmitter = Transmitter(codec, self.port, self.schedule, self.mapper, self.clock,
@@ -295,7 +299,20 @@ class Executive:
 
     # ------------------------------------------------------------------ phases
     def wait_for_controller(self) -> None:
-        """IDLE phase: clock + sensors every period until the first MCU_Command arrives."""
+        """IDLE phase: clock + sensors every period until the first command arrives."""
+        # the full collection (90-200 ms with JAX loaded, on this machine) before the first
+        # frame, and what survives it frozen, so the one in run() takes microseconds: a
+        # controller without a clock frame times its sensors on its own and would see a
+        # gap between IDLE and RUNNING as a sensor loss
+        gc.collect()
+        gc.freeze()
+        try:
+            self._idle_until_answered()
+        except BaseException:
+            gc.unfreeze()
+            raise
+
+    def _idle_until_answered(self) -> None:
         period_ns = self.schedule.control_period_ms * 1_000_000
         start = self.clock_ns()
         due = start
@@ -327,7 +344,7 @@ class Executive:
         """The whole run after :meth:`wait_for_controller`; returns the bench's counters."""
         n_periods = max(1, math.ceil(self.cfg.duration_s * 1000.0 / self.schedule.control_period_ms
                                      - 1e-9))
-        gc.collect()  # before the clock starts: it takes a while with JAX loaded
+        gc.collect()  # before the clock starts (short: wait_for_controller froze the heap)
         gc.freeze()
         gc.disable()
         try:
@@ -373,13 +390,17 @@ class Executive:
                          clock_ns=self.clock_ns)
 
     def _stop(self) -> None:
-        """RunState STOPPED (three clock frames, one period apart), then drain the bus."""
+        """RunState STOPPED (three clock frames, one period apart), then drain the bus.
+
+        Without a clock frame the bench just stops sending and drains for three periods.
+        """
         self.commands.clock_sent(None)
         if isinstance(self.pacer, LockstepPacer):
             self.counters.lockstep_timeouts = self.pacer.timeouts
         for _ in range(3):
-            self.port.send(self.clock.message, self.clock.signals(
-                "STOPPED", self._sim_ms, self.cfg.time_mode, self.cfg.time_scale))
+            if self.clock is not None:
+                self.port.send(self.clock.message, self.clock.signals(
+                    "STOPPED", self._sim_ms, self.cfg.time_mode, self.cfg.time_scale))
             end = self.clock_ns() + self.schedule.control_period_ms * 1_000_000
             while self.clock_ns() < end:
                 self.port.poll(max(0.0, (end - self.clock_ns()) / 1e9))

@@ -8,6 +8,10 @@ protection for one that has none of them.
 
 Profiles:
 
+- ``autosar_p1``: AUTOSAR E2E profile 1, computed by the ``autosar-e2e`` library
+  (``e2e.p01``): CRC-8 SAE J1850 in byte 0 over the 16-bit Data ID (``data_id_mode``
+  ``both``, ``alt`` or ``low``) and bytes 1..n-1; a 4-bit counter in bits 8..11 that
+  counts 0..14 (15 is not a value of profile 1).
 - ``autosar_p2``: AUTOSAR E2E profile 2 (:func:`hil.e2e.profile2_crc`): CRC8H2F in
   byte 0 over bytes 1..n-1 then the one-byte Data ID; a 4-bit alive counter in bits
   8..11. The standard fixes the layout, so the signals must sit exactly there.
@@ -17,20 +21,25 @@ Profiles:
   unsigned signal (its modulus is 2 ** its length).
 - ``none``: no CRC and no counter; the bench checks DLC and ranges only.
 
-The AUTOSAR profiles 1 and 5 are not implemented (a binding naming them is refused).
+AUTOSAR profile 1's ``nibble`` Data ID mode and the other AUTOSAR profiles are not
+implemented (a binding naming them is refused).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import e2e
 from cantools.database.can import Message as DbcMessage
 from crccheck.crc import Crc8SaeJ1850
 
 from hil.e2e import COUNTER_MODULUS, profile2_crc
 from hil.errors import DbcError
 
-PROFILES = ("autosar_p2", "crc8_sae_j1850", "none")
+PROFILES = ("autosar_p1", "autosar_p2", "crc8_sae_j1850", "none")
+P1_DATA_ID_MODES = {"both": e2e.p01.E2E_P01_DATAID_BOTH, "alt": e2e.p01.E2E_P01_DATAID_ALT,
+                    "low": e2e.p01.E2E_P01_DATAID_LOW}
+P1_COUNTER_MODULUS = 15  # profile 1 counts 0..14
 DATA_ID_ATTRIBUTE = "E2EDataId"
 
 
@@ -45,6 +54,7 @@ class Protection:
     crc_byte: int = 0  # index of the CRC byte in the payload
     covered: tuple[int, ...] = ()  # crc8_sae_j1850: the payload bytes the CRC covers, in order
     counter_modulus: int = COUNTER_MODULUS
+    data_id_mode: str = ""  # autosar_p1: "both" | "alt" | "low"
 
     @property
     def has_crc(self) -> bool:
@@ -54,6 +64,12 @@ class Protection:
         """The CRC this protection wants in ``payload[crc_byte]`` (the byte itself is ignored)."""
         if self.profile == "autosar_p2":
             return profile2_crc(payload, self.data_id or 0)
+        if self.profile == "autosar_p1":
+            buf = bytearray(payload)
+            e2e.p01.e2e_p01_protect(buf, self.data_id or 0,
+                                    data_id_mode=P1_DATA_ID_MODES[self.data_id_mode],
+                                    increment_counter=False)
+            return buf[0]
         tail = b"" if self.data_id is None else bytes((self.data_id,))
         return int(Crc8SaeJ1850.calc(bytes(payload[i] for i in self.covered) + tail))
 
@@ -67,7 +83,8 @@ class Protection:
         if self.counter_signal:
             parts.append(f"counter {self.counter_signal} (mod {self.counter_modulus})")
         if self.data_id is not None:
-            parts.append(f"Data ID 0x{self.data_id:02X}")
+            parts.append(f"Data ID 0x{self.data_id:02X}"
+                         + (f" ({self.data_id_mode})" if self.data_id_mode else ""))
         return ", ".join(parts)
 
 
@@ -109,9 +126,8 @@ def _whole_byte(message: DbcMessage, name: str, where: str) -> int:
     return first // 8
 
 
-def autosar_p2(message: DbcMessage, crc: str, counter: str, data_id: int | None,
-               where: str) -> Protection:
-    """Profile 2 with these signals; DbcError unless they sit where the profile puts them."""
+def _header(message: DbcMessage, crc: str, counter: str, where: str) -> None:
+    """The AUTOSAR profile 1/2 header: CRC at 0|8, counter at 8|4, Intel, unscaled."""
     for name, start, length in ((crc, 0, 8), (counter, 8, 4)):
         sig = _signal(message, name, "E2E", where)
         if (sig.start, sig.length, sig.byte_order, sig.is_signed,
@@ -119,6 +135,27 @@ def autosar_p2(message: DbcMessage, crc: str, counter: str, data_id: int | None,
                                                          1.0, 0.0):
             raise DbcError(f"{where}: message {message.name}: E2E signal {name} must be "
                            f"{start}|{length}@1+ (1,0), found {sig.start}|{sig.length}")
+
+
+def autosar_p1(message: DbcMessage, crc: str, counter: str, data_id: int | None,
+               data_id_mode: str, where: str) -> Protection:
+    """Profile 1 with these signals, a 16-bit Data ID and its inclusion mode."""
+    _header(message, crc, counter, where)
+    if data_id is None or not 0 <= data_id <= 0xFFFF:
+        raise DbcError(f"{where}: autosar_p1 needs a 16-bit data_id, got {data_id!r}")
+    if data_id_mode not in P1_DATA_ID_MODES:
+        raise DbcError(f"{where}: data_id_mode {data_id_mode!r} is not one of "
+                       f"{', '.join(P1_DATA_ID_MODES)}")
+    if message.length < 2:
+        raise DbcError(f"{where}: message {message.name} is too short for profile 1")
+    return Protection("autosar_p1", crc, counter, data_id, 0, tuple(range(1, message.length)),
+                      P1_COUNTER_MODULUS, data_id_mode)
+
+
+def autosar_p2(message: DbcMessage, crc: str, counter: str, data_id: int | None,
+               where: str) -> Protection:
+    """Profile 2 with these signals; DbcError unless they sit where the profile puts them."""
+    _header(message, crc, counter, where)
     if data_id is None:
         raise DbcError(f"{where}: message {message.name} (0x{message.frame_id:03X}) has no "
                        f'BA_ "{DATA_ID_ATTRIBUTE}" attribute')

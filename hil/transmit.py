@@ -38,10 +38,11 @@ class Transmitter:
     """Builds, encodes and sends the bench's frames of one period."""
 
     def __init__(self, codec: Codec, port: FramePort, schedule: Schedule, mapper: SignalMapper,
-                 clock: ClockSignals, dropouts: DropoutPlan, commands: CommandTracker, *,
+                 clock: ClockSignals | None, dropouts: DropoutPlan, commands: CommandTracker, *,
                  time_mode: str, time_scale: int) -> None:
         self.codec, self.port, self.schedule, self.mapper = codec, port, schedule, mapper
         self.clock = clock
+        self._clock_name = clock.message if clock is not None else None
         self.dropouts, self.commands = dropouts, commands
         self.time_mode, self.time_scale = time_mode, time_scale
 
@@ -54,7 +55,7 @@ class Transmitter:
         t_s = sim_ms / 1000.0
         out = []
         for name in self.schedule.due(schedule_ms):
-            if name == self.clock.message:
+            if name == self._clock_name and self.clock is not None:
                 signals = self.clock.signals(run_state, sim_ms, self.time_mode, self.time_scale)
             elif running and self.dropouts.suppressed(name, t_s):
                 continue
@@ -67,7 +68,7 @@ class Transmitter:
         """The same frames (same alive counters) for another plant output row."""
         out = []
         for p in prepared:
-            if p.name == self.clock.message:
+            if p.name == self._clock_name:
                 out.append(p)
                 continue
             signals = self.mapper.signals(p.name, row)
@@ -81,7 +82,7 @@ class Transmitter:
             data = self.port.send_encoded(p.name, p.signals, p.msg)
             if data is None:
                 continue
-            if p.name == self.clock.message:
+            if p.name == self._clock_name:
                 self.commands.clock_sent(self.codec.counter_in(p.name, data))
             if on_sent is not None:
                 on_sent()

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
+CUSTOMER = Path(__file__).resolve().parent.parent / "examples" / "customer_dbc"
 
-def run_bound(binding: Path, out: Path, group: str, fault: str | None = None
+
+def run_bound(binding: Path, out: Path, group: str, fault: str | None = None,
+              time_mode: str = "lockstep"
               ) -> tuple[subprocess.CompletedProcess[str], dict[str, Any]]:
     """Run it over udp_multicast on ``group`` (inside ``scripts/sealed``); (process, summary)."""
     controller = (f"{sys.executable} -m hil.controller.main --binding {binding}"
@@ -17,7 +21,26 @@ def run_bound(binding: Path, out: Path, group: str, fault: str | None = None
     proc = subprocess.run(
         [sys.executable, "-m", "hil.cli.main", "run", "--scenario", "reference_cycle",
          "--binding", str(binding), "--controller", controller, "--interface",
-         "udp_multicast", "--channel", group, "--time-mode", "lockstep", "--out", str(out),
+         "udp_multicast", "--channel", group, "--time-mode", time_mode, "--out", str(out),
          "--quiet", "--no-report"], capture_output=True, text=True, timeout=900,
         stdin=subprocess.DEVNULL)
     return proc, json.loads((out / "summary.json").read_text())
+
+
+def clockless_customer(folder: Path) -> Path:
+    """examples/customer_dbc without its clock frame (HIL_Sync): a REALTIME-only controller.
+
+    Writes ``drive.dbc`` and ``drive.binding.toml`` into ``folder``; returns the binding.
+    """
+    dbc = re.sub(r"BO_ 1008 HIL_Sync:.*?\n\n", "", (CUSTOMER / "drive.dbc").read_text(),
+                 flags=re.S)
+    dbc = "\n".join(line for line in dbc.splitlines() if " 1008 " not in line) + "\n"
+    (folder / "drive.dbc").write_text(dbc)
+    text = (CUSTOMER / "drive.binding.toml").read_text()
+    text = re.sub(r"\[clock\].*?(?=\n# drive.dbc says)", "", text, flags=re.S)
+    text = text[:text.index("[e2e.HIL_Sync]")].replace(
+        'clock_echo = "DU_TorqueCmd.SyncEcho"\n', "")
+    assert "HIL_Sync" not in text and "HIL_Sync" not in dbc.split("CM_")[0]
+    binding = folder / "drive.binding.toml"
+    binding.write_text(text)
+    return binding

@@ -97,7 +97,8 @@ def test_the_default_binding_binds_every_sensor_quantity_of_the_icd() -> None:
      "not a [clock] quantity"),
     # E2E
     ('# E2E: every message', '[e2e.MCU_Command]\nprofile = "autosar_p5"\n# E2E: every message',
-     "e2e.MCU_Command.profile", "'autosar_p5' is not one of autosar_p2, crc8_sae_j1850, none"),
+     "e2e.MCU_Command.profile",
+     "'autosar_p5' is not one of autosar_p1, autosar_p2, crc8_sae_j1850, none"),
     ('# E2E: every message', '[e2e.MCU_Cmd]\nprofile = "none"\n# E2E: every message',
      "e2e.MCU_Cmd", "message 'MCU_Cmd' is not in the DBC"),
     ('# E2E: every message', '[e2e.MCU_Command]\nprofile = "crc8_sae_j1850"\n'

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from bound_run import run_bound
+from bound_run import clockless_customer, run_bound
 
 from hil.binding import load
 from hil.mcaplog.reader import read_run
@@ -77,3 +77,28 @@ def test_bad_crcs_in_byte_7_fail_e2e_integrity(tmp_path: Path) -> None:
     e2e = summary["gates"]["e2e_integrity"]
     assert e2e["verdict"] == "FAIL" and e2e["figures"]["bad_crc"] > 0
     assert set(e2e["figures"]["by_message"]) == {"DU_TorqueCmd.bad_crc"}  # DU_State has none
+
+
+def test_a_controller_without_a_clock_frame_runs_realtime_only(tmp_path: Path) -> None:
+    """No HIL_Sync in the DBC: the bench refuses LOCKSTEP (exit 3, before any process
+    starts) and runs REALTIME, the reference controller on its own timer from the first
+    sensor frame. A loaded machine may make the run INCONCLUSIVE (bench_health), never a
+    controller FAIL."""
+    binding = clockless_customer(tmp_path)
+    refused = subprocess.run(
+        [sys.executable, "-m", "hil.cli.main", "run", "--scenario", "reference_cycle",
+         "--binding", str(binding), "--controller", "hil-controller", "--time-mode",
+         "lockstep", "--out", str(tmp_path / "refused")], capture_output=True, text=True,
+        timeout=120)
+    assert refused.returncode == 3
+    assert "clock: none: its controller runs REALTIME only, not LOCKSTEP" in refused.stderr
+    assert not (tmp_path / "refused").exists()
+    proc, summary = run_bound(binding, tmp_path / "rt", GROUP, time_mode="realtime")
+    assert proc.returncode in (0, 2), proc.stdout + proc.stderr
+    assert summary["time_mode"] == "REALTIME" and summary["verdict"] in ("PASS", "INCONCLUSIVE")
+    gates = summary["gates"]
+    assert not [g for g, r in gates.items() if r["verdict"] == "FAIL" and g != "bench_health"]
+    assert gates["cutoff_command"]["verdict"] in ("PASS", "INCONCLUSIVE")
+    assert gates["command_timing"]["figures"]["commands"] > 5000
+    log = (tmp_path / "rt" / "controller.log").read_text()
+    assert "no clock frame in the binding: REALTIME" in log

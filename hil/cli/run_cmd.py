@@ -70,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
     mode, scale = parse_time_mode(args.time_mode or scenario.time_mode +
                                   (f":{scenario.time_scale}" if scenario.time_mode == "scaled"
                                    else ""))
+    if binding is not None:
+        binding.check_time_mode(mode)
     if args.sealed:
         if args.interface not in (None, "udp_multicast") or args.channel not in (
                 None, netns.SEALED_GROUP_IPV4):

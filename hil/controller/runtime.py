@@ -11,6 +11,8 @@ One thread, no python-can Notifier: the loop calls ``bus.recv`` itself.
   SimTime does not advance (IDLE, PAUSED) each clock counts as one clock cycle
   (``GenMsgCycleTime`` of ``BENCH_Clock``), so sensor supervision runs before
   the scenario clock starts too.
+- No clock frame in the binding: REALTIME (below) and RUNNING from the first valid
+  sensor frame, echoing nothing; the loop ends on ``stop_event`` (or SIGTERM).
 - REALTIME: the loop runs its own absolute-deadline timer in integer
   nanoseconds (``due += period``), period = ``GenMsgCycleTime`` of
   ``MCU_Command``; ``recv`` waits until the next deadline; each step echoes the
@@ -113,7 +115,7 @@ class ControllerLoop:
         self.command_name, self.status_name = wire.command_message, wire.status_message
         self.clock_name = wire.clock_message
         self.period_ns = codec.cycle_time_ms(self.command_name) * 1_000_000
-        self.clock_cycle_ms = float(codec.cycle_time_ms(self.clock_name))
+        self.clock_cycle_ms = float(codec.cycle_time_ms(self.clock_name or self.command_name))
         self.status_every = max(1, codec.cycle_time_ms(self.status_name)
                                 // codec.cycle_time_ms(self.command_name))
         sensor_cycle_ms = float(max(codec.cycle_time_ms(m) for m in wire.sensor_messages))
@@ -203,6 +205,8 @@ class ControllerLoop:
         name = decoded.message
         errors = tuple(e.name for e in decoded.errors)
         if name in self.core.sensor_messages:
+            if self.clock_name is None and not self.seen_clock and not errors:
+                self._start_clockless()
             stamp_ms = self._arrival_ms(msg) if self.realtime else None
             self.core.on_sensor(name, decoded.signals, errors, stamp_ms)
             if errors:
@@ -214,6 +218,14 @@ class ControllerLoop:
             self.summary.foreign_frames += 1
             logger.debug("ignored frame 0x%X: %s", decoded.arbitration_id, ", ".join(errors))
         return False  # our own frames (looped back) and BENCH_Battery: not used
+
+    def _start_clockless(self) -> None:
+        """A binding without a clock frame: REALTIME and RUNNING from the first sensor frame."""
+        logger.warning("no clock frame in the binding: REALTIME on the controller's own timer, "
+                       "from the first sensor frame")
+        self.seen_clock = True
+        self.clock.run_state = RUN_RUNNING
+        self._switch_mode(TIME_REALTIME)
 
     def _arrival_ms(self, msg: can.Message) -> float:
         """When ``msg`` arrived, on the REALTIME time base (the injected monotonic clock).

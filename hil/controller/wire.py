@@ -39,21 +39,19 @@ class ControllerWire:
     """Encode and decode the controller's side of a binding (see the module docstring)."""
 
     def __init__(self, binding: Binding, codec: Codec) -> None:
-        if binding.clock is None or binding.clock_message is None:
-            raise ConfigError(f"binding {binding.path} has no [clock]: the reference "
-                              "controller follows the bench's clock")
         self.binding = binding
         icd = binding.icd
+        # None: no clock frame; the controller runs REALTIME on its own timer
         self.clock_message = binding.clock_message
         self.command_message = binding.command_message
         self.status_message = binding.status_message
         self.sensor_messages = tuple(m.name for m in icd.messages(SUPERVISED))
-        clock = binding.clock
-        self._run_state = clock["run_state"]
-        self._time_mode = clock["time_mode"]
-        self._sim_time = clock["sim_time"]
-        self._run_codes = _codes(self._run_state, RUN_STATES)
-        self._mode_codes = _codes(self._time_mode, TIME_MODES)
+        clock = binding.clock or {}
+        self._run_state = clock.get("run_state")
+        self._time_mode = clock.get("time_mode")
+        self._sim_time = clock.get("sim_time")
+        self._run_codes = _codes(self._run_state, RUN_STATES) if self._run_state else {}
+        self._mode_codes = _codes(self._time_mode, TIME_MODES) if self._time_mode else {}
         self._counter = icd.clock_counter_signal or ""
         self._command = binding.command
         self._status = binding.status
@@ -77,6 +75,8 @@ class ControllerWire:
     # ------------------------------------------------------------------ receive
     def clock(self, signals: Mapping[str, float]) -> ClockValues:
         """The canonical content of a decoded clock frame."""
+        if self._run_state is None or self._sim_time is None or self._time_mode is None:
+            raise ConfigError(f"binding {self.binding.path} has no [clock]")
         return ClockValues(
             run_state=self._run_codes.get(int(signals[self._run_state.signal]), -1),
             sim_time_ms=round(self._sim_time.from_signal(float(signals[self._sim_time.signal]))),
