@@ -10,7 +10,11 @@
   on ``asammdf``: ``pip install ebike-hil[mf4]``), with the run's DBC attached, so
   asammdf's bus-logging extraction (``MDF.extract_bus_logging``) decodes the signals.
   Channel times are the same log times (the file's start time is 1970-01-01 00:00 UTC,
-  so that a reader adding it gets the sim time back).
+  so that a reader adding it gets the sim time back). With ``decoded=True`` (``hil export
+  --decoded``) the file also holds the bench's own decoding of every frame: one channel
+  group per MCAP topic ``/frames/{rx,tx}/<Message>`` (its name and comment), one channel
+  ``<Message>.<Signal>`` per signal with the DBC's unit, at the frames' log times, so an
+  MDF tool shows the signals without decoding the bus log itself.
 - **CSV**: the decoded signals of every frame and the plant state of every 10 ms period,
   in long form, one value per row: ``time_s,topic,name,value`` (``topic`` is the MCAP
   topic the value came from: ``/frames/tx/BENCH_Wheel``, ``/plant/state``). Long form
@@ -39,11 +43,19 @@ from hil.mcaplog import layout
 FORMATS = ("blf", "asc", "mf4", "csv")
 
 
-def export(mcap_path: Path | str, fmt: str, out_path: Path | str) -> int:
-    """Write ``mcap_path`` as ``fmt`` to ``out_path``; returns the number of items written."""
+def export(mcap_path: Path | str, fmt: str, out_path: Path | str, *,
+           decoded: bool = False) -> int:
+    """Write ``mcap_path`` as ``fmt`` to ``out_path``; returns the number of items written.
+
+    ``decoded`` (MF4 only): add the decoded signals as channels.
+    """
     src, dst = Path(mcap_path), Path(out_path)
     if fmt not in FORMATS:
         raise ConfigError(f"--format {fmt}: not one of {', '.join(FORMATS)}")
+    if decoded and fmt != "mf4":
+        raise ConfigError(f"--decoded is for --format mf4 (the {fmt} format holds frames only"
+                          + (", and the CSV holds the decoded signals already)"
+                             if fmt == "csv" else ")"))
     if not src.is_file():
         raise ConfigError(f"{src}: no such file")
     if dst.resolve() == src.resolve():
@@ -51,6 +63,8 @@ def export(mcap_path: Path | str, fmt: str, out_path: Path | str) -> int:
     tmp = dst.with_name(f".{dst.name}.partial")
     try:
         n = _write_csv(src, tmp) if fmt == "csv" else _write_frames(src, fmt, tmp)
+        if decoded:
+            _append_decoded(src, tmp)
         tmp.replace(dst)  # all or nothing: no half-written export under the final name
     finally:
         tmp.unlink(missing_ok=True)
@@ -133,6 +147,66 @@ def _write_frames(src: Path, fmt: str, dst: Path) -> int:
     finally:
         writer.stop()
     return n
+
+
+def _append_decoded(src: Path, mf4: Path) -> None:
+    """Add a channel group per decoded-frame topic to the MF4 bus log ``mf4`` (in place).
+
+    The signals are collected per topic (float64 arrays: 8 bytes a value, about 17 MB for
+    the 1800 s soak's frames) and appended with asammdf.
+    """
+    import cantools
+    from asammdf import MDF
+
+    dbc_name, dbc_bytes = _dbc_attachment(src)
+    units: dict[tuple[str, str], str] = {}
+    try:
+        db = cantools.database.load_string(dbc_bytes.decode(), database_format="dbc")
+        for m in db.messages:  # type: ignore[union-attr]
+            for sig in m.signals:
+                units[(m.name, sig.name)] = sig.unit or ""
+    except Exception as exc:  # cantools raises many types on a broken file
+        raise McapError(f"{src}: its DBC attachment {dbc_name} does not load: {exc}") from exc
+    times: dict[str, list[float]] = {}
+    values: dict[str, dict[str, list[float]]] = {}
+    for topic, log_time_ns, record in _json_messages(src):
+        signals = record.get("signals") if topic.startswith("/frames/") else None
+        if not signals:
+            continue
+        t = times.setdefault(topic, [])
+        columns = values.setdefault(topic, {})
+        for name, value in signals.items():
+            column = columns.setdefault(name, [math.nan] * len(t))
+            column.append(float(value))
+        t.append(log_time_ns / 1e9)
+        for column in columns.values():  # a signal missing from this frame: NaN
+            if len(column) < len(t):
+                column.append(math.nan)
+    # the frames as they are: asammdf would otherwise decode the bus log on opening
+    mdf = MDF(str(mf4), process_bus_logging=False)  # type: ignore[call-arg]
+    out = mf4.with_name(f"{mf4.stem}.decoded.mf4")  # asammdf's save wants the .mf4 suffix
+    try:
+        _add_groups(mdf, times, values, units)
+        saved = Path(mdf.save(str(out), overwrite=True))
+        mdf.close()
+        saved.replace(mf4)
+    finally:
+        out.unlink(missing_ok=True)
+
+
+def _add_groups(mdf: Any, times: dict[str, list[float]],
+                values: dict[str, dict[str, list[float]]],
+                units: dict[tuple[str, str], str]) -> None:
+    import numpy as np
+    from asammdf import Signal
+
+    for topic, t in times.items():
+        message = topic.rsplit("/", 1)[1]
+        stamps = np.asarray(t, dtype=np.float64)
+        mdf.append([Signal(np.asarray(v, dtype=np.float64), stamps, name=f"{message}.{name}",
+                           unit=units.get((message, name), ""))
+                    for name, v in values[topic].items()],
+                   acq_name=topic, comment=topic)
 
 
 def _json_messages(src: Path) -> Iterator[tuple[str, int, Any]]:

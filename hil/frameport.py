@@ -71,7 +71,7 @@ class FramePort:
             log.warning("send %s failed: %s", name, exc)
             return None
         self.counters.frames_tx += 1
-        rec = tx_frame_record(name, signals, msg, self._sim_time_s(None), wall_ns)
+        rec = tx_frame_record(name, signals, msg, self._sim_time_s(None), wall_ns, self.codec)
         key = (msg.arbitration_id, rec.data)
         self._recent_tx.append(key)
         if msg.arbitration_id == self.clock_id:

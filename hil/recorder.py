@@ -18,7 +18,7 @@ from typing import Any, Protocol
 import can
 import numpy as np
 
-from hil.codec import Decoded
+from hil.codec import Codec, Decoded
 from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunEnd, RunInfo
 
 log = logging.getLogger(__name__)
@@ -69,15 +69,19 @@ class GateFeed(Protocol):
 
 
 def tx_frame_record(name: str, signals: Mapping[str, float], msg: can.Message,
-                    sim_time_s: float, wall_time_ns: int) -> FrameRecord:
+                    sim_time_s: float, wall_time_ns: int, codec: Codec) -> FrameRecord:
     """A frame the bench sent: its signals plus the E2E CRC and counter it carried."""
     data = bytes(msg.data)
     sig = dict(signals)
-    sig[f"{name}_CRC"] = float(data[0])
-    sig[f"{name}_Counter"] = float(data[1] & 0x0F)
+    prot = codec.protection(name)
+    if prot.crc_signal is not None:
+        sig[prot.crc_signal] = float(data[prot.crc_byte])
+    if prot.counter_signal is not None:
+        sig[prot.counter_signal] = float(codec.counter_in(name, data) or 0)
     return FrameRecord(
         seq=0, sim_time_s=sim_time_s, wall_time_ns=wall_time_ns, direction=DIRECTION_TX,
-        arbitration_id=msg.arbitration_id, is_extended_id=False, is_error_frame=False,
+        arbitration_id=msg.arbitration_id, is_extended_id=bool(msg.is_extended_id),
+        is_error_frame=False,
         is_remote_frame=False, dlc=msg.dlc, data=data, message=name, signals=sig)
 
 

@@ -158,7 +158,7 @@ def simulate(
 
     def tx(name: str, signals: dict[str, float], t: float, wall_ns: int) -> None:
         msg = bench.encode(name, signals)
-        rec = tx_frame_record(name, signals, msg, t, wall_ns)
+        rec = tx_frame_record(name, signals, msg, t, wall_ns, bench)
         rec.seq = nxt()
         counts["tx"] += 1
         records.append(rec)

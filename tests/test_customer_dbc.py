@@ -46,6 +46,11 @@ def test_the_reference_controller_bound_to_the_customer_icd_passes(tmp_path: Pat
     assert commands and all(f.is_extended_id and f.arbitration_id == 0x18FF1001
                             and f.dlc == 8 for f in commands)
     assert speed and all(f.dlc == 4 and not f.is_extended_id for f in speed)
+    # the bench's records of what it sent carry the bound E2E fields, not the ICD's
+    assert all("SyncCtr" in f.signals and "Crc" in f.signals for f in sync)
+    assert not any("HIL_Speed_CRC" in f.signals for f in speed)
+    assert [int(f.signals["SyncCtr"]) for f in sync[:17]] == [*range(16), 0]
+    assert summary["gates"]["command_timing"]["figures"]["responses"] > 5000  # echo latency
     assert not any(f.errors for f in commands if f.sim_time_s >= 0)
     # the controller answered every clock with its counter in SyncEcho
     running = [f for f in commands if f.sim_time_s > 0]

@@ -79,6 +79,33 @@ def test_the_mf4_is_a_bus_log_that_asammdf_decodes_with_the_attached_dbc(
     mdf.close()
 
 
+def test_the_decoded_mf4_has_a_channel_per_signal_equal_to_the_mcap(
+        tmp_path: Path, mcap_file: Path) -> None:
+    pytest.importorskip("asammdf")
+    from asammdf import MDF
+
+    out = tmp_path / "decoded.mf4"
+    assert main(["export", str(mcap_file), "--format", "mf4", "--decoded", "--out",
+                 str(out)]) == EXIT_OK
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["decoded.mf4"]  # no leftovers
+    log = read_run(mcap_file)
+    mdf = MDF(str(out), process_bus_logging=False)
+    groups = {g.channel_group.acq_name: i for i, g in enumerate(mdf.groups)}
+    assert {"/frames/tx/BENCH_Wheel", "/frames/rx/MCU_Command"} <= set(groups)
+    for message, signal, unit in (("BENCH_Wheel", "WheelSpeed", "km/h"),
+                                  ("MCU_Command", "IqRequest", "A")):
+        frames = [f for f in log.frames if f.message == message and f.signals]
+        got = mdf.get(f"{message}.{signal}")
+        assert got.unit == unit
+        assert got.samples.tolist() == [f.signals[signal] for f in frames]  # bit for bit
+        assert got.timestamps.tolist() == pytest.approx(
+            [max(f.sim_time_s, 0.0) for f in frames], abs=1e-9)
+    assert len(list(can.MF4Reader(str(out)))) == len(_mcap_frames(mcap_file))  # frames kept
+    mdf.close()
+    assert main(["export", str(mcap_file), "--format", "blf", "--decoded", "--out",
+                 str(tmp_path / "x.blf")]) == EXIT_USAGE
+
+
 def test_the_csv_holds_every_decoded_signal_and_plant_state(tmp_path: Path,
                                                             mcap_file: Path) -> None:
     out = tmp_path / "run.csv"
