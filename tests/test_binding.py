@@ -174,3 +174,16 @@ def test_hil_dbc_binding_shows_the_sensor_table() -> None:
     assert out.returncode == EXIT_OK, out.stderr
     assert "Binding " in out.stdout
     assert "BENCH_Motor.MotorCaseTemp" in out.stdout and "value - 273.15" in out.stdout
+
+
+def test_a_scenario_drop_out_must_name_a_bound_sensor_message(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """sensor_dropout names BENCH_Wheel: with the customer ICD's binding that is no sensor."""
+    binding = Path(__file__).resolve().parent.parent / "examples" / "customer_dbc" / \
+        "drive.binding.toml"
+    out = tmp_path / "run"
+    assert main(["run", "--scenario", "sensor_dropout", "--binding", str(binding),
+                 "--controller", "hil-controller", "--out", str(out)]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert "dropout[0].message" in err and "HIL_Speed, HIL_Crank" in err and "BENCH_Wheel" in err
+    assert not out.exists()
