@@ -46,8 +46,8 @@ class BoundMessage:
 
     @property
     def label(self) -> str:
-        """``0x110`` or ``0x18FF1001x``: the ID as candump prints it."""
-        return f"0x{self.frame_id:08X}x" if self.extended else f"0x{self.frame_id:03X}"
+        """``0x110`` or ``0x18FF1001``: 3 hex digits for 11 bits, 8 for 29 (as candump)."""
+        return f"0x{self.frame_id:08X}" if self.extended else f"0x{self.frame_id:03X}"
 
 
 @dataclass(frozen=True)

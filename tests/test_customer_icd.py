@@ -119,7 +119,8 @@ def test_the_clock_carries_the_bound_state_names_and_its_counter_is_echoed() -> 
 def test_the_map_travels_as_json_and_names_the_customer_roles() -> None:
     icd = B.icd
     assert IcdMap.from_json(icd.to_json()) == icd
-    assert icd.command.label == "0x18FF1001x" and icd.status.extended
+    assert icd.command.label == "0x18FF1001" and icd.status.extended
+    assert icd.clock is not None and icd.clock.label == "0x3F0"
     assert [m.name for m in icd.messages(SUPERVISED)] == ["HIL_Speed", "HIL_Crank", "HIL_Motor"]
     assert icd.current_to_a == pytest.approx(1 / 0.42)
     assert icd.assist_raw["FAULT"] == 4 and icd.run_state_raw["RUNNING"] == 1
