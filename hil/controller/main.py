@@ -64,8 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="CAN database (default: the bench's dbc/ebike.dbc, or the "
                              "binding's)")
     parser.add_argument("--binding", metavar="FILE", default=None,
-                        help="ICD binding (docs/binding.md): the DBC it names, and where the "
-                             "law's inputs are (default: the bench's own ICD)")
+                        help="ICD binding (docs/binding.md): the DBC it names, the frames the "
+                             "controller reads and sends, where the law's inputs are "
+                             "(default: the bench's own ICD)")
     parser.add_argument("--log-level", default="WARNING",
                         choices=["DEBUG", "INFO", "WARNING", "ERROR"],
                         help="log level on stderr (default WARNING)")
