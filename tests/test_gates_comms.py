@@ -237,3 +237,49 @@ def test_drops_at_the_controllers_socket_are_reported_but_never_excuse_it():
     assert bench.verdict is Verdict.PASS
     assert bench.figures["peer_drops"] == 10 and bench.figures["transport_drops"] == 0
     assert result.verdict is Verdict.FAIL
+
+
+def test_a_gap_the_bench_reads_late_is_judged_with_the_bench_faults_in_it() -> None:
+    """A bench that fell behind reads a command (kernel-stamped 1.07 s) before it has closed
+    the periods 1.01..1.07, whose records say it overran: the 70 ms gap is excused, not a
+    controller FAIL, live and offline alike (the record order is the same)."""
+    from mcaplog_support import period
+
+    from hil.gates import GateSet
+    from hil.records import RunEnd, RunInfo
+
+    info = RunInfo(scenario="behind", time_mode="REALTIME", time_scale=1, tick_hz=1000.0,
+                   duration_s=1.5, required_gates=("command_timing",), thresholds={})
+    seq = iter(range(1, 10_000))
+
+    def command(t: float) -> FrameRecord:
+        return FrameRecord(next(seq), t, int(t * 1e9), "rx", 0x110, False, False, False, 8,
+                           bytes(8), "MCU_Command",
+                           {"AssistState": 1.0, "IqRequest": 5.0, "ClockCounterEcho": 0.0})
+
+    def sent(t: float) -> list[FrameRecord]:  # the bench's frames of every period
+        return [FrameRecord(next(seq), t, int(t * 1e9), "tx", i, False, False, False, 8,
+                            bytes(8), name, {})
+                for i, name in ((0x200, "BENCH_Wheel"), (0x201, "BENCH_Pedal"),
+                                (0x202, "BENCH_Motor"), (0x2F0, "BENCH_Clock"))]
+
+    records: list = []
+    for k in range(1, 101):  # commands and periods in step up to 1.00 s
+        records += [*sent(k / 100 - 0.01), command(k / 100), period(next(seq), k / 100)]
+    records += sent(1.00)
+    records.append(command(1.07))  # read before the bench has caught up
+    for k in range(101, 108):
+        records += [period(next(seq), k / 100, tick_overruns=1), *sent(k / 100)]
+    for k in range(108, 151):
+        records += [command(k / 100), period(next(seq), k / 100), *sent(k / 100)]
+    gates = GateSet(info)
+    for rec in records:
+        gates.on_record(rec)
+    assert gates.live()["command_timing"] is not Verdict.FAIL
+    assert gates.live()["bench_health"] is Verdict.FAIL  # the overruns, and only they
+    result = gates.finish(RunEnd(next(seq), 1.5, 1.5, 50, 0, 0, 7, "completed"))
+    g = result.gates["command_timing"]
+    assert g.verdict is Verdict.INCONCLUSIVE, g.failure
+    assert g.figures["gap_count"] == 1 and g.figures["excused_violations"] == 1
+    assert result.gates["bench_health"].figures["bench_fault_periods"] == 7
+    assert g.failure["gap_s"] == pytest.approx(0.07) and "bench_fault" in g.failure

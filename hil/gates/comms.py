@@ -107,8 +107,10 @@ class CommandTiming(Gate):
     plant record shows it (the controller need not come back for it to be
     seen; the first gap is measured from the run's start at sim time 0), and
     so is a run that ended ``controller_lost``; a gap overlapping
-    a bench fault is excused. The fraction rule fails live once the
-    out-of-tolerance count exceeds the allowance for the whole scenario
+    a bench fault is excused (a gap closed by a command stamped later than the newest
+    plant record, as when the bench fell behind, is judged once the plant records up to
+    that command are in, so the bench's faults in it are known). The fraction rule
+    fails live once the out-of-tolerance count exceeds the allowance for the whole scenario
     duration, otherwise at the end. DUT response latency: wall time from the
     bench's ``BENCH_Clock`` to the first command echoing its counter in
     ``ClockCounterEcho``. NOT_EXERCISED: fewer than two commands.
@@ -141,6 +143,10 @@ class CommandTiming(Gate):
         self.clocks_sent = 0
         self.trailing_s: float | None = None
         self.pending: deque[tuple[int, float, float]] = deque()  # (seq, from_s, to_s)
+        # gaps closed by a command stamped later than the newest plant record: judged
+        # once the plant records of the gap are in (a bench that fell behind reads a
+        # command before it has closed the periods the command's time lies in)
+        self.pending_gaps: deque[tuple[float, float]] = deque()
         expected = self.ctx.info.duration_s / self.th["period_s"]
         icd = self.icd
         self.clock_counter = icd.clock_counter_signal or ""
@@ -175,7 +181,11 @@ class CommandTiming(Gate):
         self.periods.append(dt)
         self.exercise(rec.seq, t)
         if dt > self.th["max_gap_s"] + EPS_S:
-            self._gap(rec.seq, last, t, closed=True)
+            newest = self.ctx.last_period
+            if self.gap_open or (newest is not None and newest.sim_time_s >= t - EPS_S):
+                self._gap(rec.seq, last, t, closed=True)
+            else:
+                self.pending_gaps.append((last, t))
         if abs(dt - self.th["period_s"]) > self.th["tolerance_s"] + EPS_S:
             # judged once the plant record of the period it arrived in is in: that record
             # says whether the bench (or the machine, for the controller) was unhealthy then
@@ -217,12 +227,18 @@ class CommandTiming(Gate):
 
     def on_period(self, rec: PeriodRecord) -> None:
         self._judge(rec.sim_time_s)
+        while self.pending_gaps and self.pending_gaps[0][1] <= rec.sim_time_s + EPS_S:
+            last_s, to_s = self.pending_gaps.popleft()
+            self._gap(rec.seq, last_s, to_s, closed=True)
         last = 0.0 if self.last_s is None else self.last_s  # the run starts at sim time 0
         if not self.gap_open and rec.sim_time_s - last > self.th["max_gap_s"] + EPS_S:
             self._gap(rec.seq, last, rec.sim_time_s, closed=False)
 
     def close(self, end: RunEnd) -> None:
         self._judge(float("inf"))
+        while self.pending_gaps:
+            last_s, to_s = self.pending_gaps.popleft()
+            self._gap(end.seq, last_s, to_s, closed=True)
         if self.last_s is not None:
             self.trailing_s = max(0.0, end.sim_time_s - self.last_s)
             if not self.gap_open and self.trailing_s > self.th["max_gap_s"] + EPS_S:
