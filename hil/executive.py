@@ -163,6 +163,7 @@ class Executive:
         self._period_ticks = round(self.schedule.control_period_ms / self.schedule.tick_ms)
         self._sim_ms = 0
         self.idle_ms = 0
+        self.idle_periods_held = 0  # IDLE periods not sent: the controller was busy
         self._last_record: PeriodRecord | None = None
         self._period_suppressed: tuple[str, ...] = ()
         self.pacer = self._make_pacer()

@@ -3,14 +3,26 @@
 :func:`wait_for_controller` runs before the scenario clock starts (RunState IDLE):
 the bench sends each period's frames on the wall clock and waits for the first
 command; a controller that exits, a Ctrl-C or the start timeout end it with a
-:class:`~hil.errors.ControllerError`. Before its first frame the garbage
-collector runs once and what survives is frozen, so the run's own collections
-take microseconds.
+:class:`~hil.errors.ControllerError`.
+
+In LOCKSTEP with a controller the bench started (one it can watch), the next
+IDLE period is held while the controller is busy (a thread runnable, or
+stopped): the frames of a controller that cannot read would pile up in its
+socket until the kernel dropped some, and a controller that then sees a
+sensor frame's counter repeat (16 frames lost) or a gap latches a sensor fault
+that lasts 0.5 s into the scenario: the run would depend on how busy the
+machine was during the handshake. Held periods are simply not sent, so the
+frames it gets are contiguous, counters included; in IDLE a clock-slaved
+controller counts clocks, not wall time, so nothing times out meanwhile.
+
+Before its first frame the garbage collector runs once and what survives is
+frozen, so the run's own collections take microseconds.
 """
 
 from __future__ import annotations
 
 import gc
+import logging
 from typing import TYPE_CHECKING
 
 from hil.errors import ControllerError
@@ -18,6 +30,8 @@ from hil.pacers.lockstep import LockstepPacer
 
 if TYPE_CHECKING:
     from hil.executive import Executive
+
+log = logging.getLogger(__name__)
 
 
 def wait_for_controller(exe: Executive) -> None:
@@ -39,15 +53,25 @@ def _idle_until_answered(exe: Executive) -> None:
     period_ns = exe.schedule.control_period_ms * 1_000_000
     start = exe.clock_ns()
     due = start
+    pacer = exe.pacer
+    watch = pacer.watch if isinstance(pacer, LockstepPacer) else None
     while True:
-        exe.transmit_period("IDLE")
-        exe.idle_ms += exe.schedule.control_period_ms
+        if watch is None or not watch.sample().busy:
+            exe.transmit_period("IDLE")
+            exe.idle_ms += exe.schedule.control_period_ms
+        else:
+            exe.idle_periods_held += 1
         due += period_ns
         while True:
             now = exe.clock_ns()
             if exe.commands.got_any:
-                if isinstance(exe.pacer, LockstepPacer):
-                    exe.pacer.settle_handshake()
+                if isinstance(pacer, LockstepPacer):
+                    pacer.settle_handshake()
+                if exe.idle_periods_held:
+                    held = (f"IDLE handshake: {exe.idle_periods_held} periods held while "
+                            "the controller was busy")
+                    log.info("%s", held)
+                    exe.sink.write_log(0.0, logging.INFO, __name__, held)
                 return
             if now >= due:
                 break

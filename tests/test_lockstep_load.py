@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from hil.mcaplog.reader import read_run
 from hil.summary_diff import differences
 
 pytestmark = [pytest.mark.sealed, pytest.mark.heavy]
@@ -40,10 +41,10 @@ def _differences(a: dict, b: dict) -> list[str]:
     return [d for d in differences(a, b) if not d.startswith(HANDSHAKE)]
 
 
-def _bench(out: Path, pidfile: Path) -> subprocess.Popen[str]:
+def _bench(out: Path, pidfile: Path, program: str = "-m hil.controller.main"
+           ) -> subprocess.Popen[str]:
     # the wrapper writes the controller's pid, then becomes it (exec keeps the pid)
-    controller = (f"/bin/sh -c 'echo $$ > {pidfile}; exec {sys.executable} "
-                  f"-m hil.controller.main'")
+    controller = f"/bin/sh -c 'echo $$ > {pidfile}; exec {sys.executable} {program}'"
     argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario", SCENARIO,
             "--controller", controller, "--interface", "udp_multicast", "--channel", GROUP,
             "--time-mode", "lockstep", "--out", str(out), "--quiet", "--no-report"]
@@ -95,6 +96,37 @@ def test_a_controller_stopped_for_seconds_changes_nothing(quiet: dict, tmp_path:
     stopped = _finish(proc, tmp_path)
     assert stopped["wall_duration_s"] > 3.0  # the bench really waited through the stop
     assert _differences(quiet, stopped) == []
+
+
+def _state(pid: int) -> str:
+    text = Path(f"/proc/{pid}/stat").read_text()
+    return text[text.rindex(")") + 2]
+
+
+def test_a_controller_stopped_with_its_socket_open_during_the_handshake_changes_nothing(
+        quiet: dict, tmp_path: Path) -> None:
+    """Stopped after opening its bus, before reading it: the IDLE frames must not pile up.
+
+    Sent on regardless, 2 s of IDLE periods (1000 datagrams) overflow its socket; the
+    frames the kernel drops can make a sensor counter repeat (a 16th of the time for
+    each message), and the fault that the controller then latches lasts 0.5 s into
+    the scenario. The bench holds the IDLE periods while the controller is busy.
+    """
+    program = str(Path(__file__).parent / "files" / "controller_stops_after_bus.py")
+    proc = _bench(tmp_path, tmp_path / "pid", program)
+    pid = _pid(tmp_path / "pid")
+    end = time.monotonic() + 60
+    while _state(pid) != "T":  # it stops itself once its socket is open
+        assert time.monotonic() < end and proc.poll() is None, "the controller never stopped"
+        time.sleep(0.01)
+    time.sleep(2.0)
+    os.kill(pid, signal.SIGCONT)
+    stopped = _finish(proc, tmp_path)
+    assert _differences(quiet, stopped) == []
+    logs = [line["message"] for line in read_run(tmp_path / f"{SCENARIO}.mcap").logs]
+    held = [m for m in logs if m.startswith("IDLE handshake:")]
+    assert held, logs  # the bench saw the stop and held its frames
+    assert int(held[0].split()[2]) >= 150  # about 2 s of 10 ms periods
 
 
 def test_cpu_hogs_on_both_cores_change_nothing(quiet: dict, tmp_path: Path) -> None:
