@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from array import array
 from collections import deque
 from typing import Any, ClassVar
 
 from hil.gates.base import Gate
-from hil.gates.results import MAX_LISTED, percentiles
+from hil.gates.results import MAX_LISTED
+from hil.gates.sample import Sample
 from hil.icdmap import CLOCK, COMMAND, STATUS
 from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunEnd
 
@@ -129,8 +129,9 @@ class CommandTiming(Gate):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.periods = array("d")
-        self.latencies_us = array("d")
+        # a value per command: kept in a Sample (exact percentiles, bounded memory)
+        self.periods = Sample()
+        self.latencies_us = Sample()
         self.commands = 0
         self.out_of_tolerance = 0
         self.excused_periods = 0
@@ -259,15 +260,15 @@ class CommandTiming(Gate):
                     window_s=None)
 
     def figures(self) -> dict[str, Any]:
-        p50, p99, pmax = percentiles(self.periods, [50.0, 99.0, 100.0])
-        l50, l99, lmax = percentiles(self.latencies_us, [50.0, 99.0, 100.0])
+        p50, p99, pmax = self.periods.percentiles([50.0, 99.0, 100.0])
+        l50, l99, lmax = self.latencies_us.percentiles([50.0, 99.0, 100.0])
         counted = len(self.periods) - self.excused_periods
         longest = [x for x in (pmax, self.trailing_s) if x is not None]
         return {
             "commands": self.commands,
             "periods": len(self.periods),
             "period_p50_s": p50, "period_p99_s": p99, "period_max_s": pmax,
-            "period_min_s": min(self.periods) if self.periods else None,
+            "period_min_s": self.periods.min(),
             "out_of_tolerance": self.out_of_tolerance,
             "excused_periods": self.excused_periods,
             "in_tolerance_fraction": ((counted - self.out_of_tolerance) / counted

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import math
-from array import array
 from collections import deque
 from typing import Any, ClassVar
 
 from hil.gates.base import Gate
 from hil.gates.icd import command_values
-from hil.gates.results import percentiles
+from hil.gates.sample import Sample
 from hil.icdmap import COMMAND
 from hil.records import DIRECTION_RX, FrameRecord, PeriodRecord
 
@@ -124,8 +123,8 @@ class Derating(Gate):
         self.engaged = False
         self.engage: dict[str, float] = {}
         self.prev: PeriodRecord | None = None
-        self.iq_before = array("d")
-        self.iq_after = array("d")
+        self.iq_before = Sample()  # |iq| per period: exact medians in bounded memory
+        self.iq_after = Sample()
         self.window: deque[tuple[float, float]] = deque()  # (period end, envelope), max first
         self.worst_excess_a: float | None = None
         self.worst_time_s: float | None = None
@@ -182,8 +181,8 @@ class Derating(Gate):
                 window_s=self.th["response_s"] + self.icd.control_period_s)
 
     def figures(self) -> dict[str, Any]:
-        before = percentiles(self.iq_before, [50.0])[0]
-        after = percentiles(self.iq_after, [50.0])[0]
+        before = self.iq_before.percentiles([50.0])[0]
+        after = self.iq_after.percentiles([50.0])[0]
         return {
             "engage_time_s": self.engage.get("engage_time_s"),
             "case_temp_at_engage_k": self.engage.get("case_temp_at_engage_k"),

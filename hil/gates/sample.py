@@ -1,0 +1,195 @@
+"""A gate's sample of floats for exact percentiles, in memory that does not grow with the run.
+
+``command_timing`` takes the p50/p99/max of every command period and response
+latency, ``derating`` the medians of the motor current before and after its
+engage: one value per command or per period, 8 bytes each, about 11 MB per
+hour of run when held in memory. :class:`Sample` holds the newest
+``buffer_values`` in memory and spills the rest, 8 bytes a value, to an
+anonymous temporary file (unlinked at once: nothing is left behind, even by
+a SIGKILL).
+
+Its percentiles are **exactly numpy's** (``np.percentile``, linear method),
+bit for bit, so streaming changes no figure: a sample that never spilled is
+handed to numpy itself; a spilled one finds the order statistics numpy would
+interpolate between by narrowing histogram passes over the file (each pass
+keeps the one bin holding the wanted rank, until a bin holds one value or few
+enough to sort), then interpolates them with numpy's own formula
+(``numpy.lib._function_base_impl._lerp``). ``tests/test_gate_sample.py``
+checks the two against each other on random, duplicated and skewed data.
+A pass reads the file in chunks of 256 kB; a few passes per rank, about 3 MB of
+temporaries at most.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from array import array
+from collections.abc import Iterator, Sequence
+from typing import IO
+
+import numpy as np
+import numpy.typing as npt
+
+BUFFER_VALUES = 65_536  # 512 kB in memory; a 10 min run's 60 000 periods never spill
+SORT_VALUES = 16_384  # a narrowed range this small is sorted
+READ_VALUES = 32_768  # values a pass reads at a time (256 kB)
+BINS = 4_096  # per narrowing pass
+_F64 = np.dtype(np.float64)
+
+
+class Sample:
+    """Floats appended one at a time; exact percentiles at the end (see the module doc)."""
+
+    __slots__ = ("_buf", "_cap", "_file", "_max", "_min", "_nans", "_sort", "_spilled")
+
+    def __init__(self, buffer_values: int = BUFFER_VALUES, sort_values: int = SORT_VALUES
+                 ) -> None:
+        if buffer_values < 1 or sort_values < 1:
+            raise ValueError("buffer_values and sort_values must be at least 1")
+        self._cap = buffer_values
+        self._sort = sort_values
+        self._buf = array("d")
+        self._file: IO[bytes] | None = None
+        self._spilled = 0
+        self._min = math.inf
+        self._max = -math.inf
+        self._nans = 0
+
+    def __len__(self) -> int:
+        return self._spilled + len(self._buf)
+
+    def __bool__(self) -> bool:
+        return len(self) > 0
+
+    def append(self, value: float) -> None:
+        self._buf.append(value)
+        if len(self._buf) >= self._cap:
+            self._spill()
+
+    def _spill(self) -> None:
+        if self._file is None:
+            # lives as long as the sample (closed by close() or when collected)
+            self._file = tempfile.TemporaryFile(prefix="hil-sample-")  # noqa: SIM115
+        self._nans, self._min, self._max = self._totals()
+        self._file.seek(0, 2)
+        self._buf.tofile(self._file)
+        self._spilled += len(self._buf)
+        self._buf = array("d")
+
+    def _totals(self) -> tuple[int, float, float]:
+        """(NaNs, min, max) of every value: the spilled ones' and the buffer's."""
+        nans, lo, hi = self._nans, self._min, self._max
+        if self._buf:
+            values = np.frombuffer(self._buf, dtype=_F64)
+            n = int(np.count_nonzero(np.isnan(values)))
+            nans += n
+            if n < values.size:
+                lo, hi = min(lo, float(np.nanmin(values))), max(hi, float(np.nanmax(values)))
+        return nans, lo, hi
+
+    def min(self) -> float | None:
+        """The smallest value (what Python's ``min`` of the values gives), None when empty."""
+        if not self:
+            return None
+        if self._file is None:
+            return min(self._buf)
+        nans, lo, _ = self._totals()
+        if nans:  # Python's min over NaNs depends on their order: take it in that order
+            return min(v for chunk in self._chunks() for v in chunk.tolist())
+        return lo
+
+    def close(self) -> None:
+        """Drop the spill file (also done when the sample is collected)."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    # ----------------------------------------------------------------- reading
+    def _chunks(self) -> Iterator[npt.NDArray[np.float64]]:
+        """Every value, in chunks (the file's first, in order, then the buffer)."""
+        if self._file is not None:
+            self._file.seek(0)
+            left = self._spilled
+            while left:
+                chunk = np.fromfile(self._file, dtype=_F64, count=min(left, READ_VALUES))
+                if chunk.size == 0:
+                    raise OSError("the sample's spill file is shorter than written")
+                left -= chunk.size
+                yield chunk
+        if self._buf:
+            yield np.frombuffer(self._buf, dtype=_F64)
+
+    def percentiles(self, qs: Sequence[float]) -> list[float | None]:
+        """``np.percentile(values, qs)`` (linear), None for each when there is no value."""
+        n = len(self)
+        if n == 0:
+            return [None for _ in qs]
+        if self._file is None:
+            return [float(v) for v in np.percentile(np.frombuffer(self._buf, dtype=_F64),
+                                                    list(qs))]
+        nans, lo, hi = self._totals()
+        if nans:  # numpy's answer for a sample holding NaN
+            return [math.nan for _ in qs]
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            whole = np.concatenate(list(self._chunks()))  # infinities: numpy on the lot
+            return [float(v) for v in np.percentile(whole, list(qs))]
+        # numpy's linear method: virtual index (n - 1) * q, its floor and the next rank,
+        # both clipped to the last, gamma = virtual index - floor (numpy's _get_indexes)
+        quantiles = np.true_divide(np.asarray(qs, dtype=np.float64), 100)
+        virtual = (n - 1) * quantiles
+        out: list[float | None] = []
+        cache: dict[int, float] = {}
+        for v in virtual.tolist():
+            if v >= n - 1:
+                prev = nxt = n - 1
+                gamma = v + 1.0  # numpy's previous index is -1 there
+            else:
+                prev = max(0, math.floor(v))
+                nxt = prev + 1
+                gamma = v - prev
+            for rank in (prev, nxt):
+                if rank not in cache:
+                    cache[rank] = self._order_statistic(rank, lo, hi)
+            a, b = cache[prev], cache[nxt]
+            out.append(_lerp(a, b, gamma))
+        return out
+
+    def _order_statistic(self, rank: int, lo: float, hi: float) -> float:
+        """The value of 0-based ``rank`` in ascending order, exactly (all within [lo, hi])."""
+        below = 0  # values smaller than lo
+        while True:
+            if lo == hi:
+                return lo
+            inside = 0
+            for chunk in self._chunks():
+                inside += int(np.count_nonzero((chunk >= lo) & (chunk <= hi)))
+            if inside <= self._sort:  # few enough: sort them
+                kept = [c[(c >= lo) & (c <= hi)] for c in self._chunks()]
+                return float(np.sort(np.concatenate(kept))[rank - below])
+            # one histogram pass over [lo, hi]: the bin map is monotonic, so each bin's
+            # values are a contiguous run of the sorted values, bounded by its min and max
+            scale = BINS / (hi - lo)
+            counts = np.zeros(BINS, dtype=np.int64)
+            bin_min = np.full(BINS, math.inf)
+            bin_max = np.full(BINS, -math.inf)
+            for chunk in self._chunks():
+                c = chunk[(chunk >= lo) & (chunk <= hi)]
+                b = np.minimum(((c - lo) * scale).astype(np.int64), BINS - 1)
+                counts += np.bincount(b, minlength=BINS)
+                np.minimum.at(bin_min, b, c)
+                np.maximum.at(bin_max, b, c)
+            cumulative = np.cumsum(counts)
+            j = int(np.searchsorted(cumulative, rank - below, side="right"))
+            below += int(cumulative[j - 1]) if j else 0
+            lo, hi = float(bin_min[j]), float(bin_max[j])
+
+
+def _lerp(a: float, b: float, t: float) -> float:
+    """numpy's ``_lerp`` on float64 scalars: a + (b - a) t, from b's side when t >= 0.5."""
+    a64, b64, t64 = np.float64(a), np.float64(b), np.float64(t)
+    diff = b64 - a64
+    if t64 >= 0.5:
+        return float(b64 - diff * (1 - t64))
+    return float(a64 + diff * t64)
+
