@@ -37,6 +37,7 @@ from hil.bindinge2e import protections as e2e_protections
 from hil.bindingroles import (
     CLOCK_ROLES,
     COMMAND_ROLES,
+    HMI_ROLES,
     STATUS_ROLES,
     FieldBinding,
     Role,
@@ -50,8 +51,8 @@ from hil.protection import Protection
 from hil.resources import shipped_dir
 from hil.units import conversion
 
-__all__ = ["CLOCK_ROLES", "COMMAND_ROLES", "SENSOR_QUANTITIES", "STATUS_ROLES", "Binding",
-           "BindingError", "FieldBinding", "Role", "SensorBinding", "default",
+__all__ = ["CLOCK_ROLES", "COMMAND_ROLES", "HMI_ROLES", "SENSOR_QUANTITIES", "STATUS_ROLES",
+           "Binding", "BindingError", "FieldBinding", "Role", "SensorBinding", "default",
            "default_binding_path", "load"]
 
 FORMAT_VERSION = 1
@@ -108,6 +109,7 @@ class Binding:
     protections: dict[str, Protection]  # every message of the DBC
     icd: IcdMap
     nm_per_a: float | None = None  # a torque request's torque per ampere of q-axis current
+    hmi: dict[str, FieldBinding] | None = None  # the rider's HMI frame (ICD 1.1), None: none
 
     def sensors_of(self, message: str) -> tuple[SensorBinding, ...]:
         return tuple(s for s in self.sensors if s.message == message)
@@ -129,6 +131,10 @@ class Binding:
     def clock_message(self) -> str | None:
         return self.icd.clock.name if self.icd.clock is not None else None
 
+    @property
+    def hmi_message(self) -> str | None:
+        return self.icd.hmi.name if self.icd.hmi is not None else None
+
     def check_time_mode(self, time_mode: str) -> None:
         """ConfigError when this binding cannot run ``time_mode`` (no clock: REALTIME only)."""
         if self.clock is None and time_mode != "REALTIME":
@@ -137,7 +143,7 @@ class Binding:
 
 
 _TOP = {"binding": {"version", "dbc", "bench_node", "controller_node"}, "sensors": None,
-        "command": None, "status": None, "clock": None, "e2e": None}
+        "command": None, "status": None, "clock": None, "hmi": None, "e2e": None}
 
 
 def default_binding_path() -> Path:
@@ -188,11 +194,13 @@ def load(path: Path | str | None = None) -> Binding:
     status = fields(file, db, controller, "status", table_of(file, data, "status"), STATUS_ROLES)
     clock = (fields(file, db, bench, "clock", table_of(file, data, "clock"), CLOCK_ROLES)
              if "clock" in data else None)
+    hmi = (fields(file, db, bench, "hmi", table_of(file, data, "hmi"), HMI_ROLES)
+           if "hmi" in data else None)
     nm_per_a = request(file, data["command"], command)
     protections = e2e_protections(file, db, data.get("e2e", {}))
-    icd = _icd(file, db, bench, sensors, command, status, clock, protections, nm_per_a)
+    icd = _icd(file, db, bench, sensors, command, status, clock, hmi, protections, nm_per_a)
     return Binding(file, dbc_path, bench, controller, sensors, command, status, clock,
-                   protections, icd, nm_per_a)
+                   protections, icd, nm_per_a, hmi)
 
 
 def _sensor(file: Path, db: Database, bench: str, quantity: str, entry: Any) -> SensorBinding:
@@ -228,8 +236,8 @@ def _bound(file: Path, message: Any) -> BoundMessage:
 
 def _icd(file: Path, db: Database, bench: str, sensors: tuple[SensorBinding, ...],
          command: dict[str, FieldBinding], status: dict[str, FieldBinding],
-         clock: dict[str, FieldBinding] | None, protections: dict[str, Protection],
-         nm_per_a: float | None) -> IcdMap:
+         clock: dict[str, FieldBinding] | None, hmi: dict[str, FieldBinding] | None,
+         protections: dict[str, Protection], nm_per_a: float | None) -> IcdMap:
     request = command.get("current_request") or command["torque_request"]
     # signal value -> A: undo the unit conversion, then torque -> current
     to_a = 1.0 / request.scale
@@ -247,7 +255,11 @@ def _icd(file: Path, db: Database, bench: str, sensors: tuple[SensorBinding, ...
     if clock_message is not None and bench_messages[-1].name != clock_message:
         raise BindingError(file, "clock", f"{clock_message} must have the highest frame ID of "
                            f"the {bench} messages (it is sent last in each period)")
-    bound_sensors = {s.message for s in sensors}
+    hmi_message = next(iter(hmi.values())).message if hmi else None
+    if hmi_message is not None and hmi_message == clock_message:
+        raise BindingError(file, "hmi", f"{hmi_message} is the clock; the HMI needs its own "
+                           "message")
+    bound_sensors = {s.message for s in sensors} | ({hmi_message} if hmi_message else set())
     sensor_messages = tuple(_bound(file, m) for m in bench_messages
                             if m.name != clock_message and m.name in bound_sensors)
     unused = [m.name for m in bench_messages
@@ -272,4 +284,5 @@ def _icd(file: Path, db: Database, bench: str, sensors: tuple[SensorBinding, ...
         firmware_version_signal=version.signal if version else None,
         clock_counter_signal=clock_counter,
         run_state_signal=clock["run_state"].signal if clock else None,
-        run_state_raw=dict(clock["run_state"].values or {}) if clock else {})
+        run_state_raw=dict(clock["run_state"].values or {}) if clock else {},
+        hmi=_bound(file, db.get_message_by_name(hmi_message)) if hmi_message else None)

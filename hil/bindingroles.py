@@ -1,4 +1,5 @@
-"""The controller's side and the clock of a binding: ``[command]``, ``[status]``, ``[clock]``.
+"""The controller's side, the clock and the HMI of a binding: ``[command]``, ``[status]``,
+``[clock]``, ``[hmi]``.
 
 Each entry names a signal for one quantity the bench reads or writes; an enum's states
 take their raw values from the DBC's value table (``values`` renames a state the DBC
@@ -15,7 +16,15 @@ from typing import Any
 from cantools.database.can import Database
 
 from hil.bindingcheck import BindingError, check_unit, resolve_ref, text_of
-from hil.icdmap import ASSIST_STATES, FAULT_CODES, RUN_STATES, TIME_MODES
+from hil.icdmap import (
+    ASSIST_LEVELS,
+    ASSIST_STATES,
+    FAULT_CODES,
+    FAULT_CODES_1_1,
+    PROFILES,
+    RUN_STATES,
+    TIME_MODES,
+)
 from hil.units import conversion
 
 
@@ -26,6 +35,7 @@ class Role:
     unit: str | None  # the bench's unit for it; None: an enum with ``states``
     states: tuple[str, ...] = ()
     required: bool = True
+    optional_states: tuple[str, ...] = ()  # an enum's states bound only where the DBC has them
 
 
 COMMAND_ROLES: dict[str, Role] = {
@@ -39,7 +49,7 @@ COMMAND_ROLES: dict[str, Role] = {
 
 
 STATUS_ROLES: dict[str, Role] = {
-    "fault_code": Role(None, FAULT_CODES),
+    "fault_code": Role(None, FAULT_CODES, optional_states=FAULT_CODES_1_1),
     "firmware_version": Role("count", required=False),
     "speed_estimate": Role("km/h", required=False),
 }
@@ -51,6 +61,17 @@ CLOCK_ROLES: dict[str, Role] = {
     "time_mode": Role(None, TIME_MODES),
     "time_scale": Role("count", required=False),
 }
+
+
+HMI_ROLES: dict[str, Role] = {
+    "assist_level": Role(None, ASSIST_LEVELS),
+    "system_enable": Role("count"),
+    "walk_assist": Role("count", required=False),
+    "fault_ack": Role("count", required=False),
+    "brake_lever": Role("count", required=False),
+    "profile": Role(None, PROFILES, required=False),
+}
+"""ICD 1.1's rider commands, sent by the bench in its HMI frame (``BENCH_HMI``)."""
 
 
 @dataclass(frozen=True)
@@ -122,9 +143,9 @@ def states(file: Path, key: str, signal: Any, spec: Role, entry: dict[str, Any]
     if not isinstance(renames, dict) or not all(isinstance(v, str) for v in renames.values()):
         raise BindingError(file, f"{key}.values", 'must be { STATE = "DBC value name", ... }')
     for state in renames:
-        if state not in spec.states:
+        if state not in spec.states + spec.optional_states:
             raise BindingError(file, f"{key}.values.{state}", "not a state the bench knows; "
-                               f"it knows {', '.join(spec.states)}")
+                               f"it knows {', '.join(spec.states + spec.optional_states)}")
     out = {}
     for state in spec.states:
         name = renames.get(state, state)
@@ -132,6 +153,13 @@ def states(file: Path, key: str, signal: Any, spec: Role, entry: dict[str, Any]
             raise BindingError(file, f"{key}.values.{state}", f"{signal.name} has no value "
                                f"named {name!r} (its value table: {', '.join(choices)})")
         out[state] = choices[name]
+    for state in spec.optional_states:
+        name = renames.get(state, state)
+        if name in choices:
+            out[state] = choices[name]
+        elif state in renames:
+            raise BindingError(file, f"{key}.values.{state}", f"{signal.name} has no value "
+                               f"named {name!r} (its value table: {', '.join(choices)})")
     return out
 
 

@@ -32,7 +32,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import cast
 
 import can
@@ -47,6 +47,7 @@ from hil.dropouts import DropoutPlan
 from hil.dutwatch import ControllerWatch
 from hil.errors import ConfigError, PlantError
 from hil.frameport import FramePort, PortCounters
+from hil.hmi import HmiSignals, HmiState
 from hil.housekeeping import Housekeeper, Snapshot
 from hil.pacers.base import PeriodStepper, PlantInputs, SpanStepper, Stepper, TickStepper
 from hil.pacers.lockstep import LockstepPacer
@@ -82,6 +83,7 @@ class ExecConfig:
     stop_on_fail: bool = False
     progress_interval_s: float = 0.5
     flush_interval_ns: int = 50_000_000  # hand records to the log writer every 50 ms of wall time
+    hmi: HmiState = field(default_factory=HmiState)  # what the rider's HMI says at the start
 
 
 @dataclass
@@ -138,6 +140,7 @@ class Executive:
         self.schedule = Schedule.from_codec(codec, config.tick_s, bound)
         # None: a controller without a clock frame (REALTIME only); it keeps its own time
         self.clock = ClockSignals(codec, bound) if bound.clock is not None else None
+        hmi = HmiSignals(codec, bound) if bound.hmi is not None else None
         self.mapper = SignalMapper(codec, stepper.index, bound)
         self.columns = PeriodColumns(stepper.index)
         self.counters = Counters()
@@ -151,7 +154,8 @@ class Executive:
                               clock_ns=clock_ns, counters=self.counters)
         self.transmitter = Transmitter(codec, self.port, self.schedule, self.mapper, self.clock,
                                        self.dropouts, self.commands,
-                                       time_mode=config.time_mode, time_scale=config.time_scale)
+                                       time_mode=config.time_mode, time_scale=config.time_scale,
+                                       hmi=hmi, hmi_state=config.hmi)
         self.housekeeper = Housekeeper(
             sink, gates, duration_s=config.duration_s,
             flush_interval_ns=config.flush_interval_ns,

@@ -26,13 +26,20 @@ ASSIST_STATES = ("INIT", "ENABLED", "CUTOFF", "DERATE", "FAULT")
 RUN_STATES = ("IDLE", "RUNNING", "PAUSED", "STOPPED")
 TIME_MODES = ("REALTIME", "SCALED", "LOCKSTEP")
 FAULT_CODES = ("NONE", "SENSOR_TIMEOUT", "E2E_ERROR", "OVERTEMP", "UNDERVOLTAGE", "INTERNAL")
+"""The fault codes of ICD 1.0: a binding's fault code must have them all."""
+FAULT_CODES_1_1 = ("HMI_TIMEOUT", "SPEED_PLAUSIBILITY", "TORQUE_PLAUSIBILITY", "SIGNAL_INVALID")
+"""Added by ICD 1.1: bound where the DBC's value table has them (a 1.0 DBC has not)."""
+ASSIST_LEVELS = ("OFF", "ECO", "TOUR", "SPORT", "TURBO")
+"""The rider's assist levels on the HMI (ICD 1.1 ``BENCH_HMI.AssistLevel``)."""
+PROFILES = ("EU", "US1", "US3", "JP")
+"""The market profiles (``legal.md``; ICD 1.1 ``BENCH_HMI.Profile``)."""
 
 # decode errors that make a frame's signal values untrustworthy
 VALUE_ERRORS = frozenset({"BAD_CRC", "WRONG_DLC", "OUT_OF_RANGE", "ERROR_FRAME", "REMOTE_FRAME",
                           "EXTENDED_ID", "UNKNOWN_ID"})
 
-COMMAND, STATUS, CLOCK = "command", "status", "clock"
-SENSORS = "sensors"  # every bench message except the clock
+COMMAND, STATUS, CLOCK, HMI = "command", "status", "clock", "hmi"
+SENSORS = "sensors"  # every bench message except the clock (the HMI's included)
 SUPERVISED = "supervised"  # bench sensor messages sent every control period
 PERIODIC = "periodic"  # every bench message sent every control period (the clock included)
 
@@ -68,6 +75,7 @@ class IcdMap:
     clock_counter_signal: str | None = None
     run_state_signal: str | None = None
     run_state_raw: dict[str, int] = field(default_factory=dict)
+    hmi: BoundMessage | None = None  # the rider's HMI frame (ICD 1.1), None: not bound
     _assist_code: dict[int, int] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -88,11 +96,13 @@ class IcdMap:
             return (self.status,)
         if role == CLOCK:
             return (self.clock,) if self.clock is not None else ()
+        if role == HMI:
+            return (self.hmi,) if self.hmi is not None else ()
         period_ms = self.command.cycle_ms
         if role == SENSORS:
             return self.sensors
         if role == SUPERVISED:
-            return tuple(m for m in self.sensors if m.cycle_ms == period_ms)
+            return tuple(m for m in self.sensors if m.cycle_ms == period_ms and m != self.hmi)
         if role == PERIODIC:
             return self.messages(SUPERVISED) + (
                 (self.clock,) if self.clock is not None and self.clock.cycle_ms == period_ms
@@ -131,5 +141,6 @@ class IcdMap:
         for key in ("command", "status"):
             d[key] = BoundMessage(**d[key])
         d["clock"] = BoundMessage(**d["clock"]) if d.get("clock") else None
+        d["hmi"] = BoundMessage(**d["hmi"]) if d.get("hmi") else None  # runs before ICD 1.1
         d["sensors"] = tuple(BoundMessage(**m) for m in d["sensors"])
         return cls(**d)

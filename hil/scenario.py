@@ -2,7 +2,8 @@
 
 A scenario says what the plant does (route, rider, ambient, initial state),
 how long the run lasts, which gates it must exercise, which gate thresholds
-it overrides, its default time mode, and any timed sensor-frame drop-outs.
+it overrides, its default time mode, any timed sensor-frame drop-outs, its
+market ``profile`` and what the rider's HMI says (ICD 1.1, ``BENCH_HMI``).
 Unknown keys, wrong types and out-of-range values are :class:`ScenarioError`
 naming the key (``[rider.target_speed_kmh] must be in 0..60, got 80``).
 
@@ -36,6 +37,15 @@ Example::
     message = "BENCH_Wheel"
     from_s = 20.0
     to_s = 20.5
+
+    profile = "EU"               # EU (default); US1, US3, JP are sent but not judged yet
+
+    [hmi]                        # the rider's HMI at the start (these are the defaults)
+    assist_level = "TOUR"        # OFF ECO TOUR SPORT TURBO, or 0..4
+    system_enable = 1
+    walk_assist = 0
+    fault_ack = 0
+    brake_lever = 0
 """
 
 from __future__ import annotations
@@ -49,6 +59,8 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import ScenarioError
+from hil.hmi import HmiState
+from hil.icdmap import ASSIST_LEVELS, PROFILES
 from hil.records import Injection
 from hil.resources import scenario_dir
 from hil.units import ZERO_C_K
@@ -91,6 +103,8 @@ class Scenario:
     required_gates: tuple[str, ...]
     thresholds: dict[str, dict[str, float]] = field(default_factory=dict)
     dropouts: tuple[Injection, ...] = ()
+    profile: str = "EU"  # the market (legal.md), sent in the HMI frame
+    hmi: HmiState = field(default_factory=HmiState)  # the rider's HMI at the start
 
 
 def resolve(name_or_path: str) -> Path:
@@ -284,6 +298,16 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
             raise ScenarioError(spath, f"dropout[{i}].to_s", f"must be after from_s ({from_s})")
         dt.done()
         dropouts.append(Injection(message=message, from_s=from_s, to_s=to_s))
+
+    profile = top.get("profile", str, "EU")
+    if profile not in PROFILES:
+        raise ScenarioError(spath, "profile", f"must be one of {', '.join(PROFILES)}, "
+                                              f"got {profile!r}")
+    if profile != "EU":
+        raise ScenarioError(spath, "profile", f"{profile}: the bench sends it, but its "
+                            "thresholds (the profile's cutoff speed) are not judged yet; "
+                            "only EU runs for now")
+    hmi = _hmi(top.sub("hmi"), profile)
     top.done()
 
     return Scenario(
@@ -294,4 +318,21 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
         initial_battery_temp_k=battery_c + ZERO_C_K, initial_winding_temp_k=winding_c + ZERO_C_K,
         initial_case_temp_k=case_c + ZERO_C_K, initial_speed_kmh=speed_kmh,
         required_gates=tuple(req), thresholds=thresholds, dropouts=tuple(dropouts),
+        profile=profile, hmi=hmi,
     )
+
+
+def _hmi(table: _Table, profile: str) -> HmiState:
+    """The ``[hmi]`` table: the rider's HMI at the start (ICD 1.1 defaults)."""
+    level: Any = table.data.get("assist_level", "TOUR")
+    table.seen.add("assist_level")
+    if isinstance(level, int) and not isinstance(level, bool) and 0 <= level < len(ASSIST_LEVELS):
+        level = ASSIST_LEVELS[level]
+    if level not in ASSIST_LEVELS:
+        raise ScenarioError(table.path, table.key("assist_level"),
+                            f"must be one of {', '.join(ASSIST_LEVELS)} (or 0..4), "
+                            f"got {level!r}")
+    flags = {name: table.get(name, int, default, lo=0, hi=1) for name, default in
+             (("system_enable", 1), ("walk_assist", 0), ("fault_ack", 0), ("brake_lever", 0))}
+    table.done()
+    return HmiState(assist_level=level, profile=profile, **flags)

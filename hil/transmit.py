@@ -2,7 +2,7 @@
 
 The schedule (:mod:`hil.txschedule`) says which frames are due at a sim time;
 :class:`Transmitter` builds them from a plant output row (the sensor frames,
-clamped to their DBC ranges) and the clock's state, withholds what a
+clamped to their DBC ranges), the clock's state and the rider's HMI state, withholds what a
 drop-out suppresses, encodes them with fresh alive counters and CRCs
 (:meth:`Transmitter.prepare`), and sends them in ICD order
 (:meth:`Transmitter.send`). A paced bench prepares a period's frames before
@@ -22,6 +22,7 @@ from hil.codec import Codec
 from hil.command import CommandTracker
 from hil.dropouts import DropoutPlan
 from hil.frameport import FramePort
+from hil.hmi import HmiSignals, HmiState
 from hil.txschedule import ClockSignals, Schedule, SignalMapper
 
 
@@ -39,10 +40,14 @@ class Transmitter:
 
     def __init__(self, codec: Codec, port: FramePort, schedule: Schedule, mapper: SignalMapper,
                  clock: ClockSignals | None, dropouts: DropoutPlan, commands: CommandTracker, *,
-                 time_mode: str, time_scale: int) -> None:
+                 time_mode: str, time_scale: int, hmi: HmiSignals | None = None,
+                 hmi_state: HmiState | None = None) -> None:
         self.codec, self.port, self.schedule, self.mapper = codec, port, schedule, mapper
         self.clock = clock
         self._clock_name = clock.message if clock is not None else None
+        self.hmi = hmi
+        self._hmi_name = hmi.message if hmi is not None else None
+        self.hmi_state = hmi_state if hmi_state is not None else HmiState()  # what it says now
         self.dropouts, self.commands = dropouts, commands
         self.time_mode, self.time_scale = time_mode, time_scale
 
@@ -59,6 +64,8 @@ class Transmitter:
                 signals = self.clock.signals(run_state, sim_ms, self.time_mode, self.time_scale)
             elif running and self.dropouts.suppressed(name, t_s):
                 continue
+            elif name == self._hmi_name and self.hmi is not None:
+                signals = self.hmi.signals(self.hmi_state)
             else:
                 signals = self.mapper.signals(name, row)
             out.append(Prepared(name, signals, self.codec.encode(name, signals)))
@@ -68,7 +75,7 @@ class Transmitter:
         """The same frames (same alive counters) for another plant output row."""
         out = []
         for p in prepared:
-            if p.name == self._clock_name:
+            if p.name in (self._clock_name, self._hmi_name):  # not from the plant
                 out.append(p)
                 continue
             signals = self.mapper.signals(p.name, row)

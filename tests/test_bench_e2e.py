@@ -105,6 +105,14 @@ def test_mcap_read_back_matches_counters(reference_run: Run) -> None:
     assert log.metadata["scenario"]["name"] == "reference_cycle"
     assert "ebike.dbc" in log.attachments and "reference_cycle.toml" in log.attachments
     assert len(log.periods) == pytest.approx(6000, abs=2)
+    # ICD 1.1: the rider's HMI every 20 ms of the run, with its default state
+    hmi = [f for f in log.frames if f.message == "BENCH_HMI" and f.sim_time_s >= 0.0]
+    assert len(hmi) == pytest.approx(3000, abs=2)
+    default_state = {"AssistLevel": 2.0, "SystemEnable": 1.0, "WalkAssist": 0.0,
+                     "FaultAck": 0.0, "BrakeLever": 0.0, "Profile": 0.0}
+    for f in hmi:
+        assert {k: v for k, v in (f.signals or {}).items() if k in default_state} \
+            == default_state, f
 
 
 def test_hil_check_reproduces_summary(reference_run: Run) -> None:

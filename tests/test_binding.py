@@ -95,6 +95,20 @@ def test_the_default_binding_binds_every_sensor_quantity_of_the_icd() -> None:
      "clock.sim_time", "missing; the bench needs it"),
     ('[clock]\nrun_state', '[clock]\nspeed = "BENCH_Clock.SimTime"\nrun_state', "clock.speed",
      "not a [clock] quantity"),
+    # the HMI (ICD 1.1)
+    ('assist_level = "BENCH_HMI.AssistLevel"', 'assist_level = "BENCH_HMI.WalkAssist"',
+     "hmi.assist_level.signal", "WalkAssist has no value table in the DBC"),
+    ('walk_assist = "BENCH_HMI.WalkAssist"', 'walk_assist = "BENCH_Wheel.WheelPulseCount"',
+     "hmi", "they must share one"),
+    ('system_enable = "BENCH_HMI.SystemEnable"\n', '', "hmi.system_enable",
+     "missing; the bench needs it"),
+    ('brake_lever = "BENCH_HMI.BrakeLever"', 'horn = "BENCH_HMI.BrakeLever"', "hmi.horn",
+     "not a [hmi] quantity"),
+    ('profile = "BENCH_HMI.Profile"', 'profile = { signal = "BENCH_HMI.Profile", '
+     'values = { JP = "JAPAN" } }', "hmi.profile.values.JP", "Profile has no value named"),
+    ('"MCU_Status.FaultCode"', '{ signal = "MCU_Status.FaultCode", values = '
+     '{ HMI_TIMEOUT = "HMI_LOST" } }', "status.fault_code.values.HMI_TIMEOUT",
+     "FaultCode has no value named 'HMI_LOST'"),
     # E2E
     ('# E2E: every message', '[e2e.MCU_Command]\nprofile = "autosar_p5"\n# E2E: every message',
      "e2e.MCU_Command.profile",
@@ -138,8 +152,8 @@ def test_a_file_that_is_not_a_binding_is_refused(tmp_path: Path) -> None:
 def test_the_bench_converts_to_the_unit_the_binding_names(tmp_path: Path) -> None:
     """A DBC whose wheel speed is in m/s and case temperature in K: the bench converts."""
     dbc = default_dbc_path().read_text()
-    dbc = dbc.replace('WheelSpeed : 16|16@1+ (0.01,0) [0|655.35] "km/h"',
-                      'WheelSpeed : 16|16@1+ (0.01,0) [0|655.35] "m/s"')
+    dbc = dbc.replace('WheelSpeed : 16|16@1+ (0.01,0) [0|655.34] "km/h"',
+                      'WheelSpeed : 16|16@1+ (0.01,0) [0|655.34] "m/s"')
     dbc = dbc.replace('MotorCaseTemp : 48|16@1+ (0.1,-40) [-40|250] "degC"',
                       'MotorCaseTemp : 48|16@1+ (0.1,0) [0|600] "K"')
     text = (default_binding_path().read_text()
@@ -187,3 +201,29 @@ def test_a_scenario_drop_out_must_name_a_bound_sensor_message(
     err = capsys.readouterr().err
     assert "dropout[0].message" in err and "HIL_Speed, HIL_Crank" in err and "BENCH_Wheel" in err
     assert not out.exists()
+
+
+def test_the_hmi_is_bound_and_a_dbc_with_an_hmi_message_needs_it(tmp_path: Path) -> None:
+    b = load()
+    assert b.hmi_message == "BENCH_HMI" and b.icd.hmi is not None
+    assert (b.icd.hmi.frame_id, b.icd.hmi.cycle_ms) == (0x204, 20)
+    assert b.hmi is not None and b.hmi["profile"].values == {"EU": 0, "US1": 1, "US3": 2,
+                                                             "JP": 3}
+    assert b.status["fault_code"].values is not None
+    assert b.status["fault_code"].values["SIGNAL_INVALID"] == 9  # ICD 1.1's codes bound
+    text = default_binding_path().read_text()
+    start, end = text.index("[hmi]"), text.index("# E2E: every message")
+    with pytest.raises(BindingError, match="BENCH_HMI carry no bound sensor"):
+        load(_copy(tmp_path, text[:start] + text[end:]))
+
+
+def test_a_1_0_fault_code_table_still_binds(tmp_path: Path) -> None:
+    """A controller DBC of ICD 1.0 (six fault codes) binds; the 1.1 codes are left out."""
+    dbc = default_dbc_path().read_text()
+    old = ('VAL_ 273 FaultCode 9 "SIGNAL_INVALID" 8 "TORQUE_PLAUSIBILITY" 7 '
+           '"SPEED_PLAUSIBILITY" 6 "HMI_TIMEOUT" 5 "INTERNAL"')
+    assert old in dbc
+    b = load(_copy(tmp_path, None, dbc.replace(old, 'VAL_ 273 FaultCode 5 "INTERNAL"')))
+    assert b.status["fault_code"].values == {
+        "NONE": 0, "SENSOR_TIMEOUT": 1, "E2E_ERROR": 2, "OVERTEMP": 3, "UNDERVOLTAGE": 4,
+        "INTERNAL": 5}

@@ -25,8 +25,10 @@ SAMPLE: dict[str, dict[str, float]] = {
     "MCU_Status": {"FaultCode": 2, "SpeedEstimate": 24.99, "FirmwareVersion": 258},
     "BENCH_Wheel": {"WheelSpeed": 25.0, "WheelPulseCount": 65535},
     "BENCH_Pedal": {"PedalTorque": -300.0, "Cadence": 87.5},
-    "BENCH_Motor": {"MotorSpeed": -16384.0, "IqMeasured": 28.57, "MotorCaseTemp": 66.9},
+    "BENCH_Motor": {"MotorSpeed": -16383.5, "IqMeasured": 28.57, "MotorCaseTemp": 66.9},
     "BENCH_Battery": {"PackVoltage": 36.12, "PackCurrent": -3.5, "SOC": 99.5, "PackTemp": -40},
+    "BENCH_HMI": {"AssistLevel": 4, "WalkAssist": 1, "SystemEnable": 1, "FaultAck": 0,
+                  "BrakeLever": 1, "Profile": 3},
     "BENCH_Clock": {"RunState": 1, "SimTime": 4294967295, "TimeMode": 2, "TimeScale": 15},
 }
 
@@ -206,10 +208,38 @@ def test_encode_errors(codec: Codec, name: str, signals: Mapping[str, float],
 
 
 def test_encode_accepts_range_edges(codec: Codec) -> None:
-    edges = {"WheelSpeed": 655.35, "WheelPulseCount": 0}
+    edges = {"WheelSpeed": 655.34, "WheelPulseCount": 0}
     dec = codec.decode(codec.encode("BENCH_Wheel", edges))
     assert dec.ok and dec.signals is not None
-    assert math.isclose(dec.signals["WheelSpeed"], 655.35, abs_tol=0.005)
+    assert math.isclose(dec.signals["WheelSpeed"], 655.34, abs_tol=0.005)
+
+
+@pytest.mark.parametrize(("message", "signal", "valid"), [
+    ("BENCH_Wheel", "WheelSpeed", 655.34), ("BENCH_Battery", "PackVoltage", 655.34),
+    ("BENCH_Battery", "PackTemp", 214.0), ("BENCH_Motor", "MotorSpeed", -16383.5)])
+def test_icd_1_1_reserves_one_raw_value_as_invalid(codec: Codec, message: str, signal: str,
+                                                    valid: float) -> None:
+    """The DBC ranges stop one step short of the invalid value (all ones, or most negative)."""
+    sig = codec.db.get_message_by_name(message).get_signal_by_name(signal)
+    step = sig.scale if valid > 0 else -sig.scale
+    signals = dict(SAMPLE[message])
+    signals[signal] = valid
+    assert codec.decode(codec.encode(message, signals)).ok
+    signals[signal] = valid + step  # the invalid value: refused on the way out
+    with pytest.raises(CodecError, match="outside its range"):
+        codec.encode(message, signals)
+    # the raw invalid value (all ones; the most negative, 0x8000, for a signed one) in a
+    # frame with a good CRC: read back as out of range
+    raw = 2 ** sig.length - 1 if not sig.is_signed else 2 ** (sig.length - 1)
+    msg = codec.encode(message, SAMPLE[message])
+    value = int.from_bytes(msg.data, "little") & ~(((1 << sig.length) - 1) << sig.start)
+    frame = bytearray((value | raw << sig.start).to_bytes(8, "little"))
+    data_id = codec.protection(message).data_id
+    assert data_id is not None
+    frame[0] = profile2_crc(frame, data_id)
+    dec = codec.decode(can.Message(arbitration_id=msg.arbitration_id, data=frame,
+                                   is_extended_id=False))
+    assert [e.name for e in dec.errors] == ["OUT_OF_RANGE"]
 
 
 # --- decode: every error class from a crafted frame -----------------------------------------

@@ -39,7 +39,7 @@ def test_default_path_is_the_repo_dbc() -> None:
 
 
 def test_bus_nodes_and_value_tables(db: Database) -> None:
-    assert db.version == "1.0"
+    assert db.version == "1.1"
     assert sorted(n.name for n in db.nodes) == ICD["nodes"]
     assert len(db.buses) == 1
     assert db.buses[0].baudrate == ICD["bus"]["bitrate_bps"]
@@ -158,7 +158,7 @@ def test_codec_reports_version_and_hash() -> None:
     import hashlib
 
     codec = Codec.load()
-    assert codec.dbc_version == "1.0"
+    assert codec.dbc_version == "1.1"
     assert codec.dbc_sha256 == hashlib.sha256(default_dbc_path().read_bytes()).hexdigest()
     assert codec.message_names == tuple(m["name"] for m in ICD["messages"])
     for m in ICD["messages"]:

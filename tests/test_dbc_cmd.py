@@ -43,7 +43,7 @@ def test_hil_dbc_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["dbc", str(default_dbc_path()), "--json", "--bitrate", "250000"]) == EXIT_OK
     data = json.loads(capsys.readouterr().out)
     assert data["bitrate_bps"] == 250_000
-    assert len(data["messages"]) == 7
+    assert len(data["messages"]) == 8
     assert f"{100 * data['total_load_worst'] / 2:.2f}" == _expected_total_percent()
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from hil.errors import ScenarioError
+from hil.hmi import HmiState
 from hil.scenario import load, shipped_names
 
 GOOD = """
@@ -66,6 +67,13 @@ def test_good_file_and_hash(tmp_path: Path) -> None:
      "dropout[0].to_s", "after"),
     ("time_mode = 'fast'\n" + GOOD, "time_mode", "must be one of"),
     ("this is = = not toml", "file", "not valid TOML"),
+    ("profile = 'CN'\n" + GOOD, "profile", "must be one of EU, US1, US3, JP"),
+    ("profile = 'US1'\n" + GOOD, "profile", "not judged yet"),
+    (GOOD + "[hmi]\nassist_level = 'WARP'\n", "hmi.assist_level", "must be one of OFF"),
+    (GOOD + "[hmi]\nassist_level = 5\n", "hmi.assist_level", "(or 0..4)"),
+    (GOOD + "[hmi]\nwalk_assist = 2\n", "hmi.walk_assist", "must be in 0..1"),
+    (GOOD + "[hmi]\nsystem_enable = true\n", "hmi.system_enable", "must be an integer"),
+    (GOOD + "[hmi]\nhorn = 1\n", "hmi.horn", "unknown key"),
 ])
 def test_bad_files_name_the_key(tmp_path: Path, text: str, key: str, words: str) -> None:
     with pytest.raises(ScenarioError) as err:
@@ -77,3 +85,16 @@ def test_bad_files_name_the_key(tmp_path: Path, text: str, key: str, words: str)
 def test_unknown_name_lists_shipped() -> None:
     with pytest.raises(ScenarioError, match="reference_cycle"):
         load("no_such_scenario")
+
+
+def test_the_hmi_state_defaults_to_icd_1_1_and_is_set_by_the_scenario(tmp_path: Path) -> None:
+    sc = load(write(tmp_path, GOOD), known_gates=KNOWN)
+    assert sc.profile == "EU"
+    assert sc.hmi == HmiState(assist_level="TOUR", system_enable=1, walk_assist=0,
+                              fault_ack=0, brake_lever=0, profile="EU")
+    sc = load(write(tmp_path, "profile = 'EU'\n" + GOOD
+                    + "[hmi]\nassist_level = 3\nsystem_enable = 0\nbrake_lever = 1\n"),
+              known_gates=KNOWN)
+    assert (sc.hmi.assist_level, sc.hmi.system_enable, sc.hmi.brake_lever) == ("SPORT", 0, 1)
+    assert load(write(tmp_path, GOOD + "[hmi]\nassist_level = 'ECO'\n"),
+                known_gates=KNOWN).hmi.assist_level == "ECO"
