@@ -127,6 +127,20 @@ def _realtime_setup(plan: rtsetup.CpuPlan | None, dut: ControllerProcess | None
     return granted
 
 
+def log_state_every(state_hz: float | None, period_s: float) -> int:
+    """Periods per logged plant record for a scenario's ``[log] state_hz`` (None: 1)."""
+    if state_hz is None:
+        return 1
+    rate_hz = 1.0 / period_s
+    every = round(rate_hz / state_hz)
+    if every < 1 or abs(every * state_hz - rate_hz) > 1e-9 * rate_hz:
+        rates = ", ".join(f"{rate_hz / n:g}" for n in (1, 2, 4, 5, 10, 20))
+        raise ConfigError(f"[log] state_hz = {state_hz:g}: the plant state is logged every "
+                          f"n-th control period, so it must be the {rate_hz:g} Hz control "
+                          f"rate divided by a whole number ({rates}, ...)")
+    return every
+
+
 def run_bench(opts: BenchOptions) -> BenchResult:
     """Run the scenario; always stops the controller and finishes the log."""
     from hil.gates import GateSet
@@ -139,10 +153,12 @@ def run_bench(opts: BenchOptions) -> BenchResult:
     binding = opts.binding if opts.binding is not None else default_binding()
     binding.check_time_mode(opts.time_mode)
     codec = Codec.load(binding.dbc_path, binding.protections)
+    state_every = log_state_every(sc.log_state_hz, binding.icd.control_period_s)
     info = RunInfo(
         scenario=sc.name, time_mode=opts.time_mode, time_scale=opts.time_scale,
         tick_hz=1000.0, duration_s=sc.duration_s, required_gates=sc.required_gates,
-        thresholds=sc.thresholds, injections=sc.dropouts, icd=binding.icd)
+        thresholds=sc.thresholds, injections=sc.dropouts, icd=binding.icd,
+        state_every=state_every)
     gates = GateSet(info)
 
     paced = opts.time_mode in ("REALTIME", "SCALED")
@@ -197,7 +213,7 @@ def run_bench(opts: BenchOptions) -> BenchResult:
             time_mode=opts.time_mode, time_scale=opts.time_scale, duration_s=sc.duration_s,
             ambient_temp_k=sc.ambient_temp_k, wind_mps=sc.wind_mps,
             target_speed_mps=sc.rider.target_speed_kmh / 3.6 if sc.rider.enabled else 0.0,
-            injections=sc.dropouts, hmi=sc.hmi,
+            injections=sc.dropouts, hmi=sc.hmi, state_every=state_every,
             start_timeout_s=opts.start_timeout_s, stop_on_fail=opts.stop_on_fail,
             spin_ns=spin_ns,
             # paced runs hand small batches over every period, in its quiet middle tick

@@ -84,6 +84,7 @@ class ExecConfig:
     progress_interval_s: float = 0.5
     flush_interval_ns: int = 50_000_000  # hand records to the log writer every 50 ms of wall time
     hmi: HmiState = field(default_factory=HmiState)  # what the rider's HMI says at the start
+    state_every: int = 1  # log every n-th period's plant record (the gates get them all)
 
 
 @dataclass
@@ -144,7 +145,7 @@ class Executive:
         self.mapper = SignalMapper(codec, stepper.index, bound)
         self.columns = PeriodColumns(stepper.index)
         self.counters = Counters()
-        self.recorder = Recorder(sink, gates)
+        self.recorder = Recorder(sink, gates, state_every=config.state_every)
         self.commands = CommandTracker(config.command_timeout_s, bound.icd)
         self.dropouts = DropoutPlan(config.injections)
         self.watch = ControllerWatch(dut_pid) if dut_pid is not None else None

@@ -160,8 +160,10 @@ def period_record(cols: PeriodColumns, rows: np.ndarray, *, seq: int, sim_time_s
 class Recorder:
     """Numbers the run's records and hands them to the log sink and the gates, in order."""
 
-    def __init__(self, sink: RecordSink, gates: GateFeed) -> None:
+    def __init__(self, sink: RecordSink, gates: GateFeed, *, state_every: int = 1) -> None:
         self.sink, self.gates = sink, gates
+        self.state_every = state_every  # periods per logged plant record ([log] state_hz)
+        self._periods = 0
         self.seq = 0
         self.running = False
         self._pre_run: list[FrameRecord] = []
@@ -205,7 +207,9 @@ class Recorder:
         if isinstance(rec, FrameRecord):
             self.sink.write_frame(rec)
         else:
-            self.sink.write_period(rec)
+            if self._periods % self.state_every == 0:
+                self.sink.write_period(rec)
+            self._periods += 1
         for ev in self.gates.on_record(rec):
             self.sink.write_gate_event(ev.seq, ev.sim_time_s, ev.gate, str(ev.verdict), ev.detail)
             log.info("gate %s -> %s at %.3f s %s", ev.gate, ev.verdict, ev.sim_time_s, ev.detail)

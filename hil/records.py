@@ -159,6 +159,9 @@ class RunInfo:
     # the binding's messages and signals (hil.icdmap); None: the bench's own ICD (a run
     # recorded before bindings, or a test that builds records by hand)
     icd: IcdMap | None = None
+    # the MCAP holds every state_every-th period's record (a scenario's [log] state_hz):
+    # 1, every period; above, the gates cannot be re-evaluated from the file
+    state_every: int = 1
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)

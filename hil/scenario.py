@@ -46,6 +46,10 @@ Example::
     walk_assist = 0
     fault_ack = 0
     brake_lever = 0
+
+    [log]
+    state_hz = 10.0              # plant state logged at 10 Hz (default: every period);
+                                 # the frames are always logged complete
 """
 
 from __future__ import annotations
@@ -105,6 +109,7 @@ class Scenario:
     dropouts: tuple[Injection, ...] = ()
     profile: str = "EU"  # the market (legal.md), sent in the HMI frame
     hmi: HmiState = field(default_factory=HmiState)  # the rider's HMI at the start
+    log_state_hz: float | None = None  # [log] state_hz: plant state logged at this rate
 
 
 def resolve(name_or_path: str) -> Path:
@@ -308,6 +313,9 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
                             "thresholds (the profile's cutoff speed) are not judged yet; "
                             "only EU runs for now")
     hmi = _hmi(top.sub("hmi"), profile)
+    log_t = top.sub("log")
+    state_hz = log_t.get("state_hz", float, math.inf, lo=1e-3, hi=1e6)
+    log_t.done()
     top.done()
 
     return Scenario(
@@ -318,7 +326,7 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
         initial_battery_temp_k=battery_c + ZERO_C_K, initial_winding_temp_k=winding_c + ZERO_C_K,
         initial_case_temp_k=case_c + ZERO_C_K, initial_speed_kmh=speed_kmh,
         required_gates=tuple(req), thresholds=thresholds, dropouts=tuple(dropouts),
-        profile=profile, hmi=hmi,
+        profile=profile, hmi=hmi, log_state_hz=None if math.isinf(state_hz) else state_hz,
     )
 
 

@@ -375,3 +375,45 @@ def test_soak_without_derating_fails(soak_runs: dict[str, Run]) -> None:
     cool = soak_runs["reference"].summary["gates"]["winding_limit"]["figures"][
         "peak_winding_temp_c"]
     assert hot > 120.0 and hot - cool >= 15.0, (hot, cool)
+
+
+THINNED = """
+name = "{name}"
+duration_s = 20.0
+required_gates = ["cutoff_command", "current_cap", "e2e_integrity", "command_timing"]
+[route]
+position_m = [0.0, 25.0, 90.0]
+grade = [0.0, 0.06, -0.03]
+[rider]
+target_speed_kmh = 27.0
+"""
+
+
+def test_a_thinned_state_log_keeps_every_frame_and_the_live_verdicts(tmp_path: Path) -> None:
+    """``[log] state_hz = 10``: a tenth of the plant records, every frame, the same summary."""
+    from hil.mcaplog.reader import read_run
+    from hil.summary_diff import differences
+
+    runs = {}
+    for name, extra in (("full", ""), ("thin", "[log]\nstate_hz = 10\n")):
+        scenario = tmp_path / f"{name}.toml"
+        scenario.write_text(THINNED.format(name=name) + extra)
+        runs[name] = hil_run(tmp_path / name, str(scenario))
+        assert runs[name].code == 0, runs[name].stdout + runs[name].stderr
+    full, thin = runs["full"].summary, runs["thin"].summary
+    diffs = [d for d in differences(full, thin) if not d.startswith(("/scenario", "/mcap"))]
+    assert diffs == []  # the gates saw every period live
+    log_full, log_thin = read_run(runs["full"].mcap), read_run(runs["thin"].mcap)
+    assert log_thin.info.state_every == 10 and log_full.info.state_every == 1
+    assert len(log_thin.periods) == len(log_full.periods) // 10 == 200
+    assert [p.sim_time_s for p in log_thin.periods] == [
+        p.sim_time_s for p in log_full.periods[::10]]
+    assert log_thin.frame_counts() == log_full.frame_counts()  # the frames always complete
+    assert runs["thin"].mcap.stat().st_size < 0.8 * runs["full"].mcap.stat().st_size
+    proc = subprocess.run([sys.executable, "-m", "hil.cli.main", "check", str(runs["thin"].mcap)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr  # the live PASS
+    assert "not re-evaluated" in proc.stdout and "every frame" in proc.stdout
+    html = (tmp_path / "thin" / "report.html").read_text()
+    assert "logged its plant state every 10th period" in html
+    assert json.loads((tmp_path / "thin" / "summary.json").read_text())["verdict"] == "PASS"

@@ -46,8 +46,8 @@ def _records(n: int, seed: int = 7) -> list[PeriodRecord]:
     return out
 
 
-def _series(records: list[PeriodRecord], expected: int) -> SeriesBuilder:
-    b = SeriesBuilder(thresholds=TH, expected_periods=expected)
+def _series(records: list[PeriodRecord], full_rows: int | None) -> SeriesBuilder:
+    b = SeriesBuilder(thresholds=TH, full_resolution_rows=full_rows)
     for rec in records:
         b.add_period(rec)
     for k, (t, state) in enumerate(COMMANDS):
@@ -56,19 +56,19 @@ def _series(records: list[PeriodRecord], expected: int) -> SeriesBuilder:
 
 
 def test_a_short_run_keeps_every_period() -> None:
-    thinner = RowThinner(FULL_RESOLUTION_ROWS, [1], window_before=2, window_after=2,
-                         max_windows=1)
-    for i in range(1000):
+    thinner = RowThinner([1], window_before=2, window_after=2, max_windows=1)
+    for i in range(FULL_RESOLUTION_ROWS - 1):
         thinner.add((float(i), float(i % 7)))
-    assert thinner.rows(2).shape == (1000, 2)
+    assert thinner.rows(2).shape == (FULL_RESOLUTION_ROWS - 1, 2)
+    assert thinner.bucket == 1
 
 
 @pytest.mark.heavy
 def test_a_long_run_is_thinned_and_its_plots_show_the_same_figures() -> None:
     n = 90_000  # 15 simulated minutes
     records = _records(n)
-    full = _series(records, expected=0)  # every period
-    thin = _series(records, expected=n)
+    full = _series(records, full_rows=None)  # every period
+    thin = _series(records, full_rows=FULL_RESOLUTION_ROWS)
     pf, pt = full.plant(), thin.plant()
     assert len(pf) == n and pt.period_count == n and len(pt) < n / 3
     for name in ("speed_kmh", "winding_temp_k", "case_temp_k", "iq_peak_abs_a", "soc_pct",
@@ -98,10 +98,36 @@ def test_a_long_run_is_thinned_and_its_plots_show_the_same_figures() -> None:
 def test_the_kept_periods_do_not_grow_with_the_run() -> None:
     kept = {}
     for n in (90_000, 360_000):  # 15 min and 1 h
-        b = SeriesBuilder(thresholds=TH, expected_periods=n)
+        b = SeriesBuilder(thresholds=TH)
         rng = np.random.default_rng(3)
         for i, noise in enumerate(rng.normal(0.0, 1.0, n)):
             b.add_period(_period(i + 1, (i + 1) * 0.01, 20.0 + float(noise),
                                  winding_temp_k=330.0 + float(noise)))
         kept[n] = len(b.plant())
     assert kept[360_000] < 1.1 * kept[90_000], kept
+
+
+def test_the_bucket_adapts_to_the_rows_seen_not_to_a_planned_length() -> None:
+    """A run stopped early keeps its detail; a long one doubles its bucket, extremes kept."""
+    thinner = RowThinner([1], window_before=2, window_after=2, max_windows=1)
+    rng = np.random.default_rng(11)
+    values = rng.normal(0.0, 1.0, 8 * FULL_RESOLUTION_ROWS)
+    values[123_457] = 9.0  # a spike, in a bucket thinned three times over
+    for i, v in enumerate(values.tolist()):
+        thinner.add((float(i), v), mark=i == 200_000)
+        if i == FULL_RESOLUTION_ROWS // 2:
+            assert thinner.rows(2).shape[0] == i + 1  # nothing thinned yet
+    rows = thinner.rows(2)
+    assert thinner.bucket >= 8 * FULL_RESOLUTION_ROWS // 1500
+    assert len(rows) < FULL_RESOLUTION_ROWS
+    assert rows[:, 1].max() == 9.0 and rows[:, 1].min() == values.min()
+    assert np.all(np.diff(rows[:, 0]) > 0)  # in order, each row once
+    # per bucket of the final size, the kept rows hold the bucket's own extremes
+    buckets = rows[:, 0].astype(np.int64) // thinner.bucket
+    for k in (0, 7, len(values) // thinner.bucket - 1):
+        chunk = values[k * thinner.bucket:(k + 1) * thinner.bucket]
+        kept = rows[buckets == k, 1]
+        assert kept.max() == chunk.max() and kept.min() == chunk.min()
+    # the marked row's window is whole: window_before counts the marked row itself
+    window = (rows[:, 0] >= 199_999) & (rows[:, 0] <= 200_002)
+    assert window.sum() == 4

@@ -74,6 +74,8 @@ def test_good_file_and_hash(tmp_path: Path) -> None:
     (GOOD + "[hmi]\nwalk_assist = 2\n", "hmi.walk_assist", "must be in 0..1"),
     (GOOD + "[hmi]\nsystem_enable = true\n", "hmi.system_enable", "must be an integer"),
     (GOOD + "[hmi]\nhorn = 1\n", "hmi.horn", "unknown key"),
+    (GOOD + "[log]\nstate_hz = 0\n", "log.state_hz", "must be in"),
+    (GOOD + "[log]\nframes = false\n", "log.frames", "unknown key"),
 ])
 def test_bad_files_name_the_key(tmp_path: Path, text: str, key: str, words: str) -> None:
     with pytest.raises(ScenarioError) as err:
@@ -98,3 +100,18 @@ def test_the_hmi_state_defaults_to_icd_1_1_and_is_set_by_the_scenario(tmp_path: 
     assert (sc.hmi.assist_level, sc.hmi.system_enable, sc.hmi.brake_lever) == ("SPORT", 0, 1)
     assert load(write(tmp_path, GOOD + "[hmi]\nassist_level = 'ECO'\n"),
                 known_gates=KNOWN).hmi.assist_level == "ECO"
+
+
+def test_log_state_hz_must_divide_the_control_rate(tmp_path: Path) -> None:
+    from hil.bench import log_state_every
+    from hil.errors import ConfigError
+
+    assert load(write(tmp_path, GOOD), known_gates=KNOWN).log_state_hz is None
+    sc = load(write(tmp_path, GOOD + "[log]\nstate_hz = 25\n"), known_gates=KNOWN)
+    assert sc.log_state_hz == 25.0
+    assert log_state_every(None, 0.01) == 1
+    assert [log_state_every(hz, 0.01) for hz in (100.0, 50.0, 25.0, 10.0, 1.0, 0.5)] == [
+        1, 2, 4, 10, 100, 200]
+    for hz in (30.0, 200.0, 99.0):
+        with pytest.raises(ConfigError, match="control rate divided by a whole number"):
+            log_state_every(hz, 0.01)

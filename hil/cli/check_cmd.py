@@ -10,6 +10,12 @@ INCONCLUSIVE by the recomputed verdict; 3 when the file cannot be read, has
 no run-end record (a killed run: recover it, then there is still no verdict
 to give), or the re-evaluation differs from what the bench stored (each
 difference printed).
+
+A run that logged its plant state thinned (a scenario's ``[log] state_hz``)
+cannot be re-evaluated: the gates need every period. ``hil check`` then says
+so, reads the whole file (every frame is there: the frame counts must match
+the run-end record) and prints the stored, live verdicts (exit code by them;
+3 when the file holds no stored summary).
 """
 
 from __future__ import annotations
@@ -85,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
     from hil.summary import build_summary, compare_summaries
 
     log = stream_finished_run(args.mcap)
+    if log.info.state_every > 1:
+        return _thinned(args, log)
     gs = GateSet(log.info)
     events: list[dict[str, Any]] = []
     for rec in log.records():  # streamed: one record at a time, bounded memory
@@ -125,3 +133,49 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {d}", file=sys.stderr)
         return EXIT_USAGE
     return EXIT_BY_VERDICT[fresh["verdict"]]
+
+
+def _thinned(args: argparse.Namespace, log: Any) -> int:
+    """A run whose plant state was logged thinned: the live verdicts, the file checked."""
+    from hil.mcaplog.reader import require_end
+    from hil.records import FrameRecord
+
+    frames = {"rx": 0, "tx": 0}
+    periods = 0
+    for rec in log.records():
+        if isinstance(rec, FrameRecord):
+            frames[rec.direction] += 1
+        else:
+            periods += 1
+    end = require_end(args.mcap, log.end)
+    stored = log.summary
+    every = log.info.state_every
+    note = (f"the plant state was logged every {every}th period ([log] state_hz): the gates "
+            "need every period, so they are not re-evaluated from this file")
+    problems = []
+    if stored is None:
+        problems.append("the file holds no stored summary: there is no verdict to give")
+    if (frames["rx"], frames["tx"]) != (end.frames_rx, end.frames_tx):
+        problems.append(f"frames in the file: {frames['rx']} received, {frames['tx']} sent; "
+                        f"the run ended with {end.frames_rx} and {end.frames_tx}")
+    if args.json:
+        out = dict(stored or {})
+        out["stored_summary_matches"] = None
+        out["reevaluated"] = False
+        out["note"] = note
+        out["differences"] = problems
+        print(json.dumps(out, indent=2, allow_nan=False))
+    else:
+        print(f"run {log.info.scenario} ({log.info.time_mode}), stop reason {end.stop_reason}: "
+              f"{(stored or {}).get('verdict', 'no verdict')} (live)")
+        print(f"note: {note}; {periods} plant records logged, every frame "
+              f"({frames['rx']} received, {frames['tx']} sent)")
+        if stored is not None:
+            for line in gate_table(stored):
+                print(line)
+    if problems:
+        for line in problems:
+            print(f"error: {line}", file=sys.stderr)
+        return EXIT_USAGE
+    assert stored is not None
+    return EXIT_BY_VERDICT.get(str(stored.get("verdict")), EXIT_USAGE)

@@ -33,6 +33,7 @@ class RunEvidence:
     commands: CommandSeries
     attachments: Mapping[str, bytes] = field(default_factory=dict)
     live_agrees: bool | None = None  # offline gates == the live summary in the MCAP (None: none)
+    state_every: int = 1  # the MCAP holds every n-th period (>1: the live summary, not re-run)
 
     @classmethod
     def from_records(cls, summary: dict[str, Any], metadata: Mapping[str, Mapping[str, str]],
@@ -68,6 +69,7 @@ def render_report(run: RunEvidence, baseline: RunEvidence | None = None,
     view = (BaselineView(summary=baseline.summary, metadata=baseline.metadata)
             if baseline is not None else None)
     html = render_html(summary, run.metadata, plots, run.attachments, baseline=view,
-                       generated_utc=generated_utc, live_agrees=run.live_agrees)
+                       generated_utc=generated_utc, live_agrees=run.live_agrees,
+                       state_every=run.state_every)
     junit = junit_xml(summary, hostname=hostname, timestamp=generated_utc)
     return RenderedReport(html=html, junit=junit)

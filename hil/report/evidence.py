@@ -8,6 +8,10 @@ summary the bench computed live, the two are compared; a difference (which
 would break the live == offline contract of gates.md) is logged as a warning
 and shown on the report's page (summary.json keeps the bench's keys only, so
 that a report regenerated from the MCAP gives the same summary.json).
+
+A run that logged its plant state thinned (a scenario's ``[log] state_hz``)
+cannot be re-evaluated (the gates need every period): its report shows the
+summary the bench stored live, and its plots draw the periods logged.
 """
 
 from __future__ import annotations
@@ -54,19 +58,28 @@ def load_evidence(mcap_path: str | Path, mcap_label: str | None = None) -> RunEv
     stream = stream_finished_run(path)
     gates = GateSet(stream.info)
     info = stream.info
-    icd = info.icd if info.icd is not None else SeriesBuilder().icd
-    series = SeriesBuilder(icd, thresholds=run_thresholds(info.thresholds),
-                           expected_periods=round(info.duration_s / icd.control_period_s))
+    series = SeriesBuilder(info.icd, thresholds=run_thresholds(info.thresholds))
+    thinned = info.state_every > 1
     for rec in stream.records():  # one pass, one record at a time: bounded memory
-        gates.on_record(rec)
+        if not thinned:
+            gates.on_record(rec)
         series.add(rec)
     end = require_end(path, stream.end)
+    label = str(path) if mcap_label is None else mcap_label
+    if info.state_every > 1:  # thinned: no re-evaluation, the live summary stands
+        if stream.summary is None:
+            raise ConfigError(f"{path}: the plant state was logged thinned ([log] state_hz) "
+                              "and the file holds no stored summary: nothing to report")
+        stored = dict(stream.summary)
+        stored["mcap"] = label
+        return RunEvidence(summary=stored, metadata=stream.metadata, plant=series.plant(),
+                           commands=series.commands(), attachments=dict(stream.attachments),
+                           live_agrees=None, state_every=info.state_every)
     result = gates.finish(end)
     command = stream.metadata.get("controller", {}).get("command", EXTERNAL)
     summary: dict[str, Any] = build_summary(
         stream.info, end, result, dut_command=command,
-        firmware_version=series.firmware_version,
-        mcap_path=str(path) if mcap_label is None else mcap_label)
+        firmware_version=series.firmware_version, mcap_path=label)
     agrees = _live_agrees(path, summary, stream.summary)
     return RunEvidence(summary=summary, metadata=stream.metadata, plant=series.plant(),
                        commands=series.commands(), attachments=dict(stream.attachments),

@@ -285,8 +285,13 @@ def _gate_table(summary: Mapping[str, Any], comparison: list[GateComparison] | N
     return "\n".join(rows)
 
 
-def _agreement(live_agrees: bool | None) -> str:
-    if live_agrees is None:
+def _agreement(live_agrees: bool | None, state_every: int = 1) -> str:
+    if state_every > 1:
+        text = (f"The run logged its plant state every {state_every}th period (the "
+                "scenario's [log] state_hz), so the gates cannot be re-evaluated from the "
+                "file: the verdicts and figures are those the bench evaluated live from "
+                "every period; the plots draw the periods logged. Every frame is logged.")
+    elif live_agrees is None:
         text = ("The gates were evaluated from the MCAP's records; the file holds no live "
                 "summary to compare with.")
     elif live_agrees:
@@ -340,7 +345,7 @@ def _metadata(metadata: Mapping[str, Mapping[str, str]], attachments: Mapping[st
 def render_html(summary: Mapping[str, Any], metadata: Mapping[str, Mapping[str, str]],
                 plots: Sequence[Plot], attachments: Mapping[str, bytes] | None = None,
                 baseline: BaselineView | None = None, generated_utc: str = "",
-                live_agrees: bool | None = None) -> str:
+                live_agrees: bool | None = None, state_every: int = 1) -> str:
     """The whole page as one string."""
     comparison = (compare_gates(summary, baseline.summary) if baseline is not None else None)
     title = f"{summary.get('verdict', '')} {summary.get('scenario', '')} - HIL acceptance report"
@@ -356,7 +361,7 @@ def render_html(summary: Mapping[str, Any], metadata: Mapping[str, Mapping[str, 
         "figures are the measured values, thresholds the limits in force for this run "
         "(defaults merged with the scenario's overrides).</p>",
         _gate_table(summary, comparison),
-        _agreement(live_agrees),
+        _agreement(live_agrees, state_every),
         _plots(plots),
         energy_section(summary),
         _bench(summary),

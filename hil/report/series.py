@@ -25,7 +25,7 @@ from hil.icdmap import ASSIST_STATES as ICD_ASSIST_STATES
 from hil.icdmap import IcdMap
 from hil.limitlines import Thresholds, derating_envelope_a
 from hil.records import DIRECTION_RX, FrameRecord, PeriodRecord
-from hil.report.thinning import RowThinner
+from hil.report.thinning import FULL_RESOLUTION_ROWS, RowThinner
 
 logger = logging.getLogger(__name__)
 
@@ -109,12 +109,12 @@ class SeriesBuilder:
     over the derating envelope among them when ``thresholds`` are given, and
     the cutoff windows whole); commands are kept where the assist state
     changes; tick and frame lateness go into fixed-size histograms.
-    ``expected_periods``: the run's length (``RunInfo.duration_s`` over the
-    control period), which sets the bucket size.
+    ``full_resolution_rows``: periods kept whole before thinning starts (None:
+    every period, for comparisons).
     """
 
     def __init__(self, icd: IcdMap | None = None, *, thresholds: Thresholds | None = None,
-                 expected_periods: int = 0) -> None:
+                 full_resolution_rows: int | None = FULL_RESOLUTION_ROWS) -> None:
         m = _icd(icd)
         self._icd = m
         self.icd = m
@@ -124,7 +124,7 @@ class SeriesBuilder:
         n = len(_PLANT_COLUMNS)
         # row: the plant columns, then safe state, |iq_ref| and the derating excess
         self._thinner = RowThinner(
-            expected_periods, range(1, n + 3),
+            range(1, n + 3), full_rows=full_resolution_rows,
             window_before=round(CUTOFF_BEFORE_S / period_s) + 1,
             window_after=round(CUTOFF_WINDOW_S / period_s) + 1,
             max_windows=MAX_CUTOFF_PANELS)

@@ -1,22 +1,26 @@
-"""Which plant periods a long run's report keeps: bounded memory, every peak kept.
+"""Which plant periods a report keeps: bounded memory, every peak kept, at any run length.
 
-A run of up to :data:`FULL_RESOLUTION_ROWS` periods (10 simulated minutes)
-keeps every period, exactly as recorded. A longer one is cut into buckets of
-``ceil(expected / TARGET_BUCKETS)`` consecutive periods, and of each bucket
-only the periods that hold some column's minimum or maximum in it (and the
-bucket's first and last) are kept, so a min/max-decimated line (what the
-plots draw) and every extreme (the peak winding temperature, the largest
-excess over the derating envelope, the lowest SOC) come out as with every
-period; the rows in the windows around marked instants (the first cutoff
-crossings, drawn at full resolution) are all kept. Memory is then bounded by
-the bucket count, not by the run's length: at most two rows per tracked
-column and bucket plus two, about 45 000 rows (5 MB) for any run longer than
-10 minutes, against 60 000 rows for the 10 minutes kept whole.
+A run keeps every period, exactly as recorded, up to :data:`FULL_RESOLUTION_ROWS`
+(10 simulated minutes). Past that, the kept rows are cut into buckets of
+consecutive periods, and of each bucket only the periods that hold some
+column's minimum or maximum in it (and the bucket's first and last) are kept,
+so a min/max-decimated line (what the plots draw) and every extreme (the peak
+winding temperature, the largest excess over the derating envelope, the lowest
+SOC) come out as with every period; the rows in the windows around marked
+instants (the first cutoff crossings, drawn at full resolution) are all kept.
+
+The bucket adapts to the run as it goes, not to the length a scenario planned
+(a long scenario stopped early keeps its detail): the first bucket is
+``FULL_RESOLUTION_ROWS / TARGET_BUCKETS`` periods, and whenever the run spans more
+than :data:`TARGET_BUCKETS` buckets the bucket doubles and the rows kept so far
+are thinned again at the new size (a bucket of the new size is two of the old,
+so its extremes are among the rows already kept: nothing is lost twice). A
+long run then spans 750 to 1500 buckets, at most two rows per tracked column
+and bucket plus two: about 25 000 to 45 000 rows (3 to 5 MB) for any length.
 """
 
 from __future__ import annotations
 
-import math
 from array import array
 from collections import deque
 from collections.abc import Sequence
@@ -33,21 +37,21 @@ Row = tuple[float, ...]
 class RowThinner:
     """Keeps the rows of a run as the module docstring says.
 
-    ``expected_rows``: the run's length in rows (from its scenario duration); a
-    run that turns out longer keeps buckets of the same size. Columns
-    ``tracked`` (indices into a row) are the ones whose extremes are kept.
+    Columns ``tracked`` (indices into a row) are the ones whose extremes are kept.
     ``window_before``/``window_after``: rows kept around each of the first
-    ``max_windows`` marked rows.
+    ``max_windows`` marked rows. ``full_rows``: rows kept whole before thinning
+    starts (None: keep every row, for comparisons).
     """
 
-    def __init__(self, expected_rows: int, tracked: Sequence[int], *, window_before: int,
-                 window_after: int, max_windows: int) -> None:
-        self.bucket = (1 if expected_rows <= FULL_RESOLUTION_ROWS
-                       else math.ceil(expected_rows / TARGET_BUCKETS))
+    def __init__(self, tracked: Sequence[int], *, window_before: int, window_after: int,
+                 max_windows: int, full_rows: int | None = FULL_RESOLUTION_ROWS) -> None:
+        self._full_rows = full_rows
+        self.bucket = 1  # rows per bucket; 1 until full_rows have been seen
         self._tracked = tuple(tracked)
         self._buffer: list[tuple[int, Row]] = []
-        # the kept rows, flat: 8 bytes a value (row index, then its values)
+        # the kept rows, flat: 8 bytes a value (row index, pinned flag, then its values)
         self._index = array("q")
+        self._pinned = array("b")
         self._values = array("d")
         self._width = 0
         self._recent: deque[tuple[int, Row]] = deque(maxlen=max(1, window_before))
@@ -60,43 +64,82 @@ class RowThinner:
         i = self.rows_seen
         self.rows_seen += 1
         self._width = len(row)
-        if self.bucket == 1:
-            self._keep(i, row)
-            return
         self._recent.append((i, row))
         if mark and self._windows_left > 0:
             self._windows_left -= 1
             for j, r in self._recent:
-                self._keep(j, r)
+                if j != i:
+                    self._keep(j, r, pinned=True)
             self._capture_until = i + self._window_after
-        elif i <= self._capture_until:
-            self._keep(i, row)
-        self._buffer.append((i, row))
-        if len(self._buffer) >= self.bucket:
-            self._close_bucket()
-
-    def _close_bucket(self) -> None:
-        buf = self._buffer
-        if not buf:
+            self._keep(i, row, pinned=True)
             return
-        keep = {0, len(buf) - 1}
+        if i <= self._capture_until:
+            self._keep(i, row, pinned=True)
+            return
+        if self.bucket == 1:
+            self._keep(i, row)
+            if self._full_rows is not None and self.rows_seen >= self._full_rows:
+                self._coarsen(max(2, self._full_rows // TARGET_BUCKETS))
+            return
+        if self._buffer and self._buffer[0][0] // self.bucket != i // self.bucket:
+            self._close_bucket()  # the bucket ended on a row kept whole (a window)
+        self._buffer.append((i, row))
+        if (i + 1) % self.bucket == 0:  # buckets are aligned at row 0, so they nest
+            self._close_bucket()
+            if self.rows_seen > TARGET_BUCKETS * self.bucket:
+                self._coarsen(2 * self.bucket)
+
+    def _extremes(self, values: Sequence[Row]) -> set[int]:
+        """Positions in ``values`` of the first, the last and each tracked column's min/max."""
+        keep = {0, len(values) - 1}
         for c in self._tracked:
             lo = hi = 0
-            lo_v = hi_v = buf[0][1][c]
-            for k in range(1, len(buf)):
-                v = buf[k][1][c]
+            lo_v = hi_v = values[0][c]
+            for k in range(1, len(values)):
+                v = values[k][c]
                 if v < lo_v or (lo_v != lo_v and v == v):  # NaN never wins
                     lo, lo_v = k, v
                 if v > hi_v or (hi_v != hi_v and v == v):
                     hi, hi_v = k, v
             keep.add(lo)
             keep.add(hi)
-        for k in sorted(keep):
+        return keep
+
+    def _close_bucket(self) -> None:
+        buf = self._buffer
+        if not buf:
+            return
+        for k in sorted(self._extremes([r for _, r in buf])):
             self._keep(*buf[k])
         self._buffer = []
 
-    def _keep(self, i: int, row: Row) -> None:
+    def _coarsen(self, bucket: int) -> None:
+        """Thin the rows kept so far to buckets of ``bucket`` rows (aligned at row 0)."""
+        self._close_bucket()
+        self.bucket = bucket
+        if not self._index:
+            return
+        w = self._width
+        index = np.frombuffer(self._index, dtype=np.int64).copy()
+        pinned = np.frombuffer(self._pinned, dtype=np.int8).copy()
+        values = np.frombuffer(self._values, dtype=np.float64).reshape(-1, w).copy()
+        order = np.argsort(index, kind="stable")
+        index, pinned, values = index[order], pinned[order], values[order]
+        self._index, self._pinned, self._values = array("q"), array("b"), array("d")
+        groups = index // bucket
+        starts = np.flatnonzero(np.r_[True, groups[1:] != groups[:-1]])
+        ends = np.r_[starts[1:], index.size]
+        for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+            rows = [tuple(r) for r in values[a:b].tolist()]
+            keep = self._extremes(rows) | {k for k in range(b - a) if pinned[a + k]}
+            for k in sorted(keep):
+                self._index.append(int(index[a + k]))
+                self._pinned.append(int(pinned[a + k]))
+                self._values.extend(rows[k])
+
+    def _keep(self, i: int, row: Row, pinned: bool = False) -> None:
         self._index.append(i)
+        self._pinned.append(1 if pinned else 0)
         self._values.extend(row)
 
     def rows(self, width: int) -> npt.NDArray[np.float64]:
