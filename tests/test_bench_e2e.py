@@ -417,3 +417,24 @@ def test_a_thinned_state_log_keeps_every_frame_and_the_live_verdicts(tmp_path: P
     html = (tmp_path / "thin" / "report.html").read_text()
     assert "logged its plant state every 10th period" in html
     assert json.loads((tmp_path / "thin" / "summary.json").read_text())["verdict"] == "PASS"
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_the_soak_cut_short_is_recovered_in_bounded_memory(soak_runs: dict[str, Run],
+                                                          tmp_path: Path) -> None:
+    """``hil recover`` of the soak's MCAP cut at 90 % (a SIGKILL late in a long run)."""
+    mcap = soak_runs["reference"].out / "soak_6pct.mcap"
+    cut = tmp_path / "cut.mcap"
+    with mcap.open("rb") as src, cut.open("wb") as dst:
+        left = int(mcap.stat().st_size * 0.9)
+        while left > 0:
+            block = src.read(min(left, 1 << 20))
+            dst.write(block)
+            left -= len(block)
+    out = tmp_path / "recovered.mcap"
+    proc = _limited(["recover", str(cut), "-o", str(out)])
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "run end: missing" in proc.stdout
+    periods = int(proc.stdout.split(" plant periods")[0].rsplit(" ", 1)[1])
+    assert 150_000 < periods < 180_000  # about 90 % of the 180 000 periods

@@ -33,8 +33,9 @@ def default_output(src: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.mcaplog.reader import read_run
     from hil.mcaplog.recover import recover_file
+    from hil.mcaplog.stream import stream_run
+    from hil.records import FrameRecord
 
     src: Path = args.mcap
     dst: Path = args.output if args.output is not None else default_output(src)
@@ -45,15 +46,23 @@ def run(args: argparse.Namespace) -> int:
     stats = recover_file(src, dst)
     for line in stats.lines():
         print(line)
+    # one streamed pass over what was recovered: bounded memory for a run of any length
+    periods = 0
+    counts = {"rx": 0, "tx": 0}
+    last_t = 0.0
     try:
-        log = read_run(dst)
+        log = stream_run(dst)
+        for rec in log.records():
+            if isinstance(rec, FrameRecord):
+                counts[rec.direction] = counts.get(rec.direction, 0) + 1
+            else:
+                periods += 1
+            last_t = max(last_t, rec.sim_time_s)
     except McapError as exc:
         print(f"note: the recovered file is not a complete run log of this bench: {exc}")
         return 0
-    counts = log.frame_counts()
-    last_t = max((r.sim_time_s for r in (log.periods[-1:] + log.frames[-1:])), default=0.0)
     print(f"run: scenario {log.info.scenario!r}, {log.info.time_mode}, "
-          f"{len(log.periods)} plant periods, frames rx {counts.get('rx', 0)} "
+          f"{periods} plant periods, frames rx {counts.get('rx', 0)} "
           f"tx {counts.get('tx', 0)}, sim time up to {last_t:.3f} s, "
           f"run end: {'present' if log.end is not None else 'missing (run was cut short)'}")
     return 0
