@@ -24,6 +24,7 @@ from hil.jsonvalues import json_clean
 from hil.mcaplog.writer import RunLogWriter
 from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunEnd, RunInfo
 from hil.report import REPORT_FILES, write_reports
+from hil.report.keyfigures import key_line, requirement
 from hil.report.values import format_value
 
 pytestmark = pytest.mark.heavy  # JAX compilations or real runs: not in --fast
@@ -232,9 +233,15 @@ def check_report_dir(out: Path) -> dict[str, Any]:
         for key, value in g["thresholds"].items():
             assert key in row["text"]["thresholds"], (name, key)
             assert format_value(value) in row["text"]["thresholds"], (name, key)
+        # the row leads with the requirement in words and the key figure with its margin
+        lead = row["text"]["requirement"]
+        assert requirement(name) and requirement(name) in lead, name
+        line = key_line(name, g)
+        if line is not None:
+            assert line.text() in lead, (name, lead)
         if g["verdict"] == "FAIL":
-            assert "broke at" in shown, f"{name}: FAIL without the moment it broke"
-            assert format_value(g["failure"]["sim_time_s"]) in shown
+            assert "broke at" in lead, f"{name}: FAIL without the moment it broke"
+            assert format_value(g["failure"]["sim_time_s"]) in lead
     assert fetchable_refs(page_text) == []
     assert "http://" not in page_text and "https://" not in page_text
     assert len(page.ids) == len(set(page.ids)), "duplicate element ids across plots"

@@ -21,6 +21,7 @@ from typing import Any
 from hil.jsonvalues import json_clean
 from hil.report.compare import GateComparison, compare_gates
 from hil.report.energy import energy_section
+from hil.report.keyfigures import key_line, requirement
 from hil.report.plots import Plot
 from hil.report.values import DASH, format_mapping, format_value
 
@@ -55,13 +56,15 @@ dl.kv dd { margin: 0; font-variant-numeric: tabular-nums; overflow-wrap: break-w
 dl.kv details summary { cursor: pointer; color: #0969da; }
 dl.kv details ol { margin: 2px 0; padding-left: 18px; font-size: 12px; }
 #gates { table-layout: fixed; }
-#gates col.c-gate { width: 15%; } #gates col.c-req { width: 7%; }
-#gates col.c-verdict { width: 11%; } #gates col.c-fig { width: 42%; }
-#gates col.c-th { width: 25%; }
-#gates.with-baseline col.c-fig { width: 27%; } #gates.with-baseline col.c-th { width: 16%; }
-#gates.with-baseline col.c-bv { width: 9%; } #gates.with-baseline col.c-bf { width: 21%; }
-#gates.with-baseline col.c-gate { width: 11%; } #gates.with-baseline col.c-req { width: 7%; }
+#gates col.c-gate { width: 13%; } #gates col.c-key { width: 37%; }
+#gates col.c-req { width: 6%; } #gates col.c-verdict { width: 10%; }
+#gates col.c-fig { width: 20%; } #gates col.c-th { width: 14%; }
+#gates.with-baseline col.c-key { width: 27%; } #gates.with-baseline col.c-fig { width: 14%; }
+#gates.with-baseline col.c-th { width: 10%; }
+#gates.with-baseline col.c-bv { width: 8%; } #gates.with-baseline col.c-bf { width: 14%; }
+#gates.with-baseline col.c-gate { width: 11%; } #gates.with-baseline col.c-req { width: 6%; }
 #gates.with-baseline col.c-verdict { width: 9%; }
+#gates .key { font-weight: 600; margin-top: 0.2em; }
 #gates code { overflow-wrap: anywhere; }
 .failure { background: #ffebe9; border-left: 4px solid var(--fail); padding: 4px 6px;
            margin-top: 4px; }
@@ -241,8 +244,9 @@ def _failure_html(failure: Any) -> str:
 
 def _gate_table(summary: Mapping[str, Any], comparison: list[GateComparison] | None) -> str:
     gates: Mapping[str, Mapping[str, Any]] = summary.get("gates", {}) or {}
-    head = ["gate", "required", "verdict", "figures", "thresholds in force"]
-    cols = ["c-gate", "c-req", "c-verdict", "c-fig", "c-th"]
+    head = ["gate", "requirement and key figure", "required", "verdict", "all figures",
+            "thresholds in force"]
+    cols = ["c-gate", "c-key", "c-req", "c-verdict", "c-fig", "c-th"]
     if comparison is not None:
         head += ["baseline verdict", "baseline figures"]
         cols += ["c-bv", "c-bf"]
@@ -261,13 +265,20 @@ def _gate_table(summary: Mapping[str, Any], comparison: list[GateComparison] | N
         changed = cmp is not None and cmp.verdict_changed
         cls = ' class="changed"' if changed else ""
         figures_json = escape(json.dumps(json_clean(figures or {}), sort_keys=True), quote=True)
+        line = key_line(name, g)
+        n_th = len(g.get("thresholds") or {})
         cells = [
             f"<td><code>{escape(name)}</code></td>",
+            f"<td class=\"requirement\">{escape(requirement(name)) or DASH}"
+            f"<div class=\"key\">{escape(line.text()) if line is not None else ''}</div>"
+            f"{_failure_html(g.get('failure'))}</td>",
             f"<td>{'yes' if g.get('required') else 'no'}</td>",
             f"<td class=\"verdict\">{_verdict(g.get('verdict')) if g else DASH}</td>",
-            f"<td class=\"figures\" data-figures=\"{figures_json}\">"
-            f"{_figures_html(figures)}{_failure_html(g.get('failure'))}</td>",
-            f"<td class=\"thresholds\">{_kv(format_mapping(g.get('thresholds')))}</td>",
+            f"<td class=\"figures\" data-figures=\"{figures_json}\"><details><summary>"
+            f"{len(figures or {})} figures</summary>{_figures_html(figures)}</details></td>",
+            f"<td class=\"thresholds\"><details><summary>{n_th} "
+            f"{'threshold' if n_th == 1 else 'thresholds'}</summary>"
+            f"{_kv(format_mapping(g.get('thresholds')))}</details></td>",
         ]
         if comparison is not None:
             if cmp is None or cmp.baseline_verdict is None:

@@ -1,0 +1,135 @@
+"""Each gate's requirement in words and its one key figure against its threshold.
+
+The report's gate table leads every row with what the gate demands of the
+controller (or of the bench) and the single figure that decides it, compared
+with its threshold, with the margin left: ``cutoff latency 3.4 ms <= 30 ms,
+margin 26.6 ms``. The raw figures stay in the summary and fold away under the
+row. :func:`key_line` reads a gate's entry of ``summary.json`` (its figures and
+its thresholds in force), so old summaries and other gates' rows simply get
+no key line.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+REQUIREMENTS: dict[str, str] = {
+    "cutoff_command": "Assist current is commanded to zero within the latency limit once the "
+                      "speed passes the 25 km/h cutoff.",
+    "cutoff_torque": "After the cutoff, the motor torque settles below the no-load level and "
+                     "stays there.",
+    "reengage_hysteresis": "Assist re-engages only below the cutoff minus the hysteresis, and "
+                           "does not toggle at the cutoff.",
+    "current_cap": "The q-axis current never exceeds the assist cap (12 Nm / Kt).",
+    "derating": "Once the case is above the derating start, the current follows the thermal "
+                "derating envelope.",
+    "winding_limit": "The motor winding stays below its temperature limit.",
+    "sensor_timeout_reaction": "A sensor frame missing past the timeout makes the controller "
+                               "drop assist (FAULT) within the reaction time.",
+    "e2e_integrity": "Every controller frame carries a good CRC, a fresh counter and the right "
+                     "length.",
+    "command_timing": "The controller answers every control period, on time.",
+    "energy_audit": "The plant's energy audit closes (the twin itself is sound).",
+    "bench_health": "The bench kept its own schedule and lost no frame (else the run is "
+                    "INCONCLUSIVE, never a controller FAIL).",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class KeyLine:
+    """One figure against its threshold: ``label value op limit, margin m``."""
+
+    label: str
+    value: float
+    op: str  # "<=" or ">="
+    limit: float
+    unit: str = ""
+    digits: int = 3  # significant digits shown
+
+    @property
+    def margin(self) -> float:
+        return self.limit - self.value if self.op == "<=" else self.value - self.limit
+
+    def text(self) -> str:
+        def fmt(x: float) -> str:
+            s = f"{x:.{self.digits}g}"
+            return f"{s} {self.unit}" if self.unit else s
+
+        m = self.margin
+        tail = f"margin {fmt(m)}" if m >= 0 else f"over by {fmt(-m)}"
+        return f"{self.label} {fmt(self.value)} {self.op} {fmt(self.limit)}, {tail}"
+
+
+def _num(d: Mapping[str, Any], key: str) -> float | None:
+    v = d.get(key)
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+
+def _line(label: str, value: float | None, op: str, limit: float | None, unit: str = "",
+          scale: float = 1.0) -> KeyLine | None:
+    if value is None or limit is None:
+        return None
+    return KeyLine(label, value * scale, op, limit * scale, unit)
+
+
+def _bench(f: Mapping[str, Any], th: Mapping[str, Any]) -> KeyLine | None:
+    if f.get("lateness_judged"):
+        lateness = f.get("lateness_us") or {}  # the frames' when paced
+        return _line("frame lateness p99", _num(lateness, "p99"), "<=",
+                     _num(th, "lateness_p99_max_us"), "us")
+    return _line("frames dropped", _num(f, "frames_dropped"), "<=",
+                 _num(th, "max_frames_dropped"))
+
+
+def _e2e(f: Mapping[str, Any], th: Mapping[str, Any]) -> KeyLine | None:
+    keys = ("bad_crc", "repeated_counter", "skipped_counter", "wrong_dlc")
+    values = [_num(f, k) for k in keys]
+    limits = [_num(th, f"max_{k}") for k in keys]
+    if any(v is None for v in values) or any(v is None for v in limits):
+        return None
+    return KeyLine("frames with an E2E error", sum(v or 0.0 for v in values), "<=",
+                   sum(v or 0.0 for v in limits))
+
+
+_KEYS: dict[str, Callable[[Mapping[str, Any], Mapping[str, Any]], KeyLine | None]] = {
+    "cutoff_command": lambda f, th: _line("cutoff latency", _num(f, "worst_latency_s"), "<=",
+                                          _num(th, "latency_max_s"), "ms", 1e3),
+    "cutoff_torque": lambda f, th: _line("torque after settling",
+                                         _num(f, "worst_after_settle_nm"), "<=",
+                                         _num(th, "torque_max_nm"), "Nm"),
+    "reengage_hysteresis": lambda f, th: _line(
+        "toggles per crossing", _num(f, "max_toggles_per_crossing_seen"), "<=",
+        _num(th, "max_toggles_per_crossing")),
+    "current_cap": lambda f, th: _line("peak |iq|", _num(f, "peak_iq_abs_a"), "<=",
+                                       _num(f, "limit_a"), "A"),
+    "derating": lambda f, th: _line("worst excess over the envelope",
+                                    _num(f, "worst_envelope_excess_a"), "<=",
+                                    _num(th, "margin_a"), "A"),
+    "winding_limit": lambda f, th: _line("peak winding", _num(f, "peak_winding_temp_k"), "<=",
+                                         _num(th, "winding_max_k"), "K"),
+    "sensor_timeout_reaction": lambda f, th: _line(
+        "worst reaction", _num(f, "worst_reaction_s"), "<=", _num(th, "reaction_max_s"),
+        "ms", 1e3),
+    "e2e_integrity": _e2e,
+    "command_timing": lambda f, th: _line(
+        "periods in tolerance", _num(f, "in_tolerance_fraction"), ">=",
+        _num(th, "min_in_tolerance_fraction"), "%", 100.0),
+    "energy_audit": lambda f, th: _line("closure error", _num(f, "closure_error_pct"), "<=",
+                                        _num(th, "closure_max_pct"), "%"),
+    "bench_health": _bench,
+}
+
+
+def requirement(name: str) -> str:
+    """The gate's requirement in words ('' for a gate this module does not know)."""
+    return REQUIREMENTS.get(name, "")
+
+
+def key_line(name: str, gate: Mapping[str, Any]) -> KeyLine | None:
+    """The key figure of one gate's summary entry, or None (no such figure: not exercised)."""
+    fn = _KEYS.get(name)
+    if fn is None:
+        return None
+    return fn(gate.get("figures") or {}, gate.get("thresholds") or {})
