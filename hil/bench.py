@@ -32,6 +32,7 @@ from hil.codec import Codec
 from hil.dut import ControllerProcess
 from hil.errors import ConfigError, ControllerError
 from hil.executive import ExecConfig, Executive, Snapshot
+from hil.inject.apply import check_injections
 from hil.live.address import LiveAddress
 from hil.recorder import LogSink
 from hil.records import RunEnd, RunInfo
@@ -154,6 +155,7 @@ def run_bench(opts: BenchOptions) -> BenchResult:
     binding.check_time_mode(opts.time_mode)
     codec = Codec.load(binding.dbc_path, binding.protections)
     state_every = log_state_every(sc.log_state_hz, binding.icd.control_period_s)
+    check_injections(sc.faults, codec, binding.bench_node, binding.clock_message)
     info = RunInfo(
         scenario=sc.name, time_mode=opts.time_mode, time_scale=opts.time_scale,
         tick_hz=1000.0, duration_s=sc.duration_s, required_gates=sc.required_gates,
@@ -213,7 +215,7 @@ def run_bench(opts: BenchOptions) -> BenchResult:
             time_mode=opts.time_mode, time_scale=opts.time_scale, duration_s=sc.duration_s,
             ambient_temp_k=sc.ambient_temp_k, wind_mps=sc.wind_mps,
             target_speed_mps=sc.rider.target_speed_kmh / 3.6 if sc.rider.enabled else 0.0,
-            injections=sc.dropouts, hmi=sc.hmi, state_every=state_every,
+            injections=sc.dropouts, hmi=sc.hmi, state_every=state_every, faults=sc.faults,
             start_timeout_s=opts.start_timeout_s, stop_on_fail=opts.stop_on_fail,
             spin_ns=spin_ns,
             # paced runs hand small batches over every period, in its quiet middle tick

@@ -252,6 +252,28 @@ class Codec:
         return can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.extended,
                            dlc=spec.length, data=payload, check=False)
 
+    def skip_tx_counter(self, name: str, n: int) -> None:
+        """Advance message ``name``'s TX alive counter by ``n`` without sending (a
+        ``counter_skip`` fault: the next frame's counter jumps)."""
+        modulus = self._spec(name).protection.counter_modulus
+        self._tx_counter[name] = (self._tx_counter[name] + n) % modulus
+
+    def with_raw(self, name: str, payload: bytes | bytearray, signal: str, raw: int
+                 ) -> bytearray:
+        """``payload`` with ``signal``'s raw value replaced by ``raw`` and its CRC (if
+        any) recomputed: a value the encoder refuses (an ICD 1.1 invalid value), sent
+        with valid E2E."""
+        spec = self._spec(name)
+        decoded = spec.message.decode(bytes(payload), decode_choices=False, scaling=False)
+        values: dict[str, int | float] = {
+            str(k): v for k, v in decoded.items()}  # type: ignore[union-attr,misc]
+        values[signal] = raw
+        out = bytearray(spec.message.encode(values, scaling=False, strict=False))
+        prot = spec.protection
+        if prot.crc_signal is not None:
+            out[prot.crc_byte] = prot.crc(out)
+        return out
+
     def reset_tx(self) -> None:
         """Restart every TX alive counter at 0."""
         for name in self._tx_counter:

@@ -33,7 +33,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import cast
+from typing import Any, cast
 
 import can
 import numpy as np
@@ -49,6 +49,8 @@ from hil.errors import ConfigError, PlantError
 from hil.frameport import FramePort, PortCounters
 from hil.hmi import HmiSignals, HmiState
 from hil.housekeeping import Housekeeper, Snapshot
+from hil.inject.apply import Injector
+from hil.inject.spec import FaultInjection
 from hil.pacers.base import PeriodStepper, PlantInputs, SpanStepper, Stepper, TickStepper
 from hil.pacers.lockstep import LockstepPacer
 from hil.pacers.realtime import RealtimePacer, ScaledPacer
@@ -85,6 +87,7 @@ class ExecConfig:
     flush_interval_ns: int = 50_000_000  # hand records to the log writer every 50 ms of wall time
     hmi: HmiState = field(default_factory=HmiState)  # what the rider's HMI says at the start
     state_every: int = 1  # log every n-th period's plant record (the gates get them all)
+    faults: tuple[FaultInjection, ...] = ()  # the bench's own frames disturbed (hil.inject)
 
 
 @dataclass
@@ -156,7 +159,9 @@ class Executive:
         self.transmitter = Transmitter(codec, self.port, self.schedule, self.mapper, self.clock,
                                        self.dropouts, self.commands,
                                        time_mode=config.time_mode, time_scale=config.time_scale,
-                                       hmi=hmi, hmi_state=config.hmi)
+                                       hmi=hmi, hmi_state=config.hmi,
+                                       injector=self._injector(codec, config.faults),
+                                       position_col=stepper.index.get("position_m"))
         self.housekeeper = Housekeeper(
             sink, gates, duration_s=config.duration_s,
             flush_interval_ns=config.flush_interval_ns,
@@ -172,6 +177,17 @@ class Executive:
         self._last_record: PeriodRecord | None = None
         self._period_suppressed: tuple[str, ...] = ()
         self.pacer = self._make_pacer()
+
+    def _injector(self, codec: Codec, faults: tuple[FaultInjection, ...]) -> Injector | None:
+        if not faults:
+            return None
+
+        def on_event(t_s: float, event: str, detail: dict[str, Any]) -> None:
+            self.sink.write_fault_event(t_s, event, detail)
+            self.sink.write_log(t_s, logging.WARNING, "hil.inject",
+                                f"fault {event}: {detail['label']}")
+
+        return Injector(faults, codec, on_event)
 
     # ------------------------------------------------------------------ time
     @property

@@ -47,6 +47,12 @@ Example::
     fault_ack = 0
     brake_lever = 0
 
+    [[fault]]                    # the bench disturbs its own frames (docs/faults.md)
+    kind = "crc"
+    message = "BENCH_Motor"
+    at_s = 30.0                  # or at_m = 150.0 (distance travelled)
+    duration_s = 0.3
+
     [log]
     state_hz = 10.0              # plant state logged at 10 Hz (default: every period);
                                  # the frames are always logged complete
@@ -65,6 +71,7 @@ from typing import Any
 from hil.errors import ScenarioError
 from hil.hmi import HmiState
 from hil.icdmap import ASSIST_LEVELS, PROFILES
+from hil.inject.spec import FaultInjection, InjectionError, from_table
 from hil.records import Injection
 from hil.resources import scenario_dir
 from hil.units import ZERO_C_K
@@ -110,6 +117,7 @@ class Scenario:
     profile: str = "EU"  # the market (legal.md), sent in the HMI frame
     hmi: HmiState = field(default_factory=HmiState)  # the rider's HMI at the start
     log_state_hz: float | None = None  # [log] state_hz: plant state logged at this rate
+    faults: tuple[FaultInjection, ...] = ()  # [[fault]]: the bench's frames disturbed
 
 
 def resolve(name_or_path: str) -> Path:
@@ -304,6 +312,21 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
         dt.done()
         dropouts.append(Injection(message=message, from_s=from_s, to_s=to_s))
 
+    top.seen.add("fault")
+    raw_faults = data.get("fault", [])
+    if not isinstance(raw_faults, list):
+        raise ScenarioError(spath, "fault", "must be an array of tables ([[fault]])")
+    faults = []
+    for i, entry in enumerate(raw_faults):
+        try:
+            fault = from_table(entry, f"fault[{i}]")
+        except InjectionError as exc:
+            raise ScenarioError(spath, exc.key, exc.problem) from None
+        if fault.at_s is not None and fault.at_s >= duration_s:
+            raise ScenarioError(spath, f"fault[{i}].at_s", f"must be before the end of the "
+                                f"run ({duration_s:g} s)")
+        faults.append(fault)
+
     profile = top.get("profile", str, "EU")
     if profile not in PROFILES:
         raise ScenarioError(spath, "profile", f"must be one of {', '.join(PROFILES)}, "
@@ -327,6 +350,7 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
         initial_case_temp_k=case_c + ZERO_C_K, initial_speed_kmh=speed_kmh,
         required_gates=tuple(req), thresholds=thresholds, dropouts=tuple(dropouts),
         profile=profile, hmi=hmi, log_state_hz=None if math.isinf(state_hz) else state_hz,
+        faults=tuple(faults),
     )
 
 

@@ -23,6 +23,7 @@ from hil.command import CommandTracker
 from hil.dropouts import DropoutPlan
 from hil.frameport import FramePort
 from hil.hmi import HmiSignals, HmiState
+from hil.inject.apply import Injector
 from hil.txschedule import ClockSignals, Schedule, SignalMapper
 
 
@@ -33,6 +34,7 @@ class Prepared:
     name: str
     signals: dict[str, float]
     msg: can.Message
+    disturbed: bool = False  # a fault injection made it (hil.inject): sent as it is
 
 
 class Transmitter:
@@ -41,13 +43,16 @@ class Transmitter:
     def __init__(self, codec: Codec, port: FramePort, schedule: Schedule, mapper: SignalMapper,
                  clock: ClockSignals | None, dropouts: DropoutPlan, commands: CommandTracker, *,
                  time_mode: str, time_scale: int, hmi: HmiSignals | None = None,
-                 hmi_state: HmiState | None = None) -> None:
+                 hmi_state: HmiState | None = None, injector: Injector | None = None,
+                 position_col: int | None = None) -> None:
         self.codec, self.port, self.schedule, self.mapper = codec, port, schedule, mapper
         self.clock = clock
         self._clock_name = clock.message if clock is not None else None
         self.hmi = hmi
         self._hmi_name = hmi.message if hmi is not None else None
         self.hmi_state = hmi_state if hmi_state is not None else HmiState()  # what it says now
+        self.injector = injector
+        self._position_col = position_col
         self.dropouts, self.commands = dropouts, commands
         self.time_mode, self.time_scale = time_mode, time_scale
 
@@ -58,7 +63,11 @@ class Transmitter:
         While ``running``, drop-outs active at ``sim_ms`` withhold their frames.
         """
         t_s = sim_ms / 1000.0
-        out = []
+        out: list[Prepared] = []
+        injector = self.injector if running else None
+        if injector is not None:
+            position = float(row[self._position_col]) if self._position_col is not None else 0.0
+            injector.update(t_s, position)
         for name in self.schedule.due(schedule_ms):
             if name == self._clock_name and self.clock is not None:
                 signals = self.clock.signals(run_state, sim_ms, self.time_mode, self.time_scale)
@@ -68,6 +77,10 @@ class Transmitter:
                 signals = self.hmi.signals(self.hmi_state)
             else:
                 signals = self.mapper.signals(name, row)
+            if injector is not None and injector.disturbs(name):
+                out.extend(Prepared(name, s, m, disturbed=True)
+                           for s, m in injector.frames(name, signals, t_s))
+                continue
             out.append(Prepared(name, signals, self.codec.encode(name, signals)))
         return out
 
@@ -75,7 +88,7 @@ class Transmitter:
         """The same frames (same alive counters) for another plant output row."""
         out = []
         for p in prepared:
-            if p.name in (self._clock_name, self._hmi_name):  # not from the plant
+            if p.disturbed or p.name in (self._clock_name, self._hmi_name):  # not re-made
                 out.append(p)
                 continue
             signals = self.mapper.signals(p.name, row)

@@ -32,6 +32,7 @@ SEALED_ENV = "HIL_SEALED_CHILD"
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from hil.bus import add_bus_arguments
+    from hil.inject.spec import KINDS
 
     p = sub.add_parser("run", help="run a scenario in closed loop with a controller",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -53,6 +54,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--binding", default=None, metavar="FILE",
                    help="ICD binding of the controller's DBC (docs/binding.md; default: the "
                         "bench's own, dbc/ebike.binding.toml); check it with hil dbc --binding")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="disturb a bench frame (repeatable; faults.md, docs/faults.md): "
+                        "MESSAGE[.SIGNAL]:KIND[=VALUE][,PARAM=VALUE...]@STARTs|STARTm+"
+                        "DURATIONs, e.g. BENCH_Wheel:crc@12s+0.3s or "
+                        "BENCH_Battery.PackTemp:signal_offset=5@0s+60s; kinds: "
+                        + ", ".join(KINDS))
     p.add_argument("--stop-on-fail", action="store_true", help="end the run at the first FAIL")
     p.add_argument("--quiet", "-q", action="store_true", help="plain progress lines only")
     p.add_argument("--no-log", action="store_true", help="do not write an MCAP (benchmarks)")
@@ -67,12 +74,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from hil import netns
     from hil.bench import BenchOptions, parse_time_mode, run_bench
     from hil.binding import load as load_binding
     from hil.bus import bus_env, open_bus, resolve_bus_config
     from hil.errors import ConfigError
     from hil.gates import default_thresholds
+    from hil.inject.spec import parse as parse_fault
     from hil.live.address import parse_address
     from hil.progress import ConsoleProgress
     from hil.scenario import load
@@ -83,6 +93,9 @@ def run(args: argparse.Namespace) -> int:
     binding = load_binding(args.binding) if args.binding is not None else None
     scenario = load(args.scenario, known_gates=default_thresholds(),
                     droppable=tuple(m.name for m in binding.icd.sensors) if binding else None)
+    if args.fault:
+        scenario = dataclasses.replace(
+            scenario, faults=scenario.faults + tuple(parse_fault(s) for s in args.fault))
     mode, scale = parse_time_mode(args.time_mode or scenario.time_mode +
                                   (f":{scenario.time_scale}" if scenario.time_mode == "scaled"
                                    else ""))

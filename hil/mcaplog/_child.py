@@ -41,6 +41,7 @@ OP_GATE_STATUS = 3
 OP_GATE_EVENT = 4
 OP_LOG = 5
 OP_FINISH = 6
+OP_FAULT = 7
 
 _READ_BYTES = 1 << 20
 LIVE_LINGER_S = 0.5  # the live server outlives the file by this much (the last messages)
@@ -63,6 +64,8 @@ def _apply(writer: RunLogWriter, op: tuple[Any, ...]) -> bool:
         writer.write_gate_event(op[1], op[2], op[3], op[4], op[5], publish_ns=op[6])
     elif kind == OP_LOG:
         writer.write_log(op[1], op[2], op[3], op[4], publish_ns=op[5])
+    elif kind == OP_FAULT:
+        writer.write_fault_event(op[1], op[2], op[3], publish_ns=op[4])
     elif kind == OP_START:
         writer.start(op[1])
     elif kind == OP_FINISH:

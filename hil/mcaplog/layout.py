@@ -55,6 +55,7 @@ TOPIC_RUN_INFO: Final = "/bench/run_info"
 TOPIC_RUN_END: Final = "/bench/run_end"
 TOPIC_SUMMARY: Final = "/bench/summary"
 TOPIC_LIMITS: Final = "/bench/limits"
+TOPIC_FAULTS: Final = "/bench/faults"
 
 TIMING_FIELDS: Final = ("tick_lateness_ns", "tick_overruns", "transport_drops", "peer_drops",
                         "frame_lateness_ns", "commands_late", "drift_ns", "controller_wait_ns")
@@ -157,6 +158,16 @@ JSON_SCHEMAS: Final[dict[str, dict[str, Any]]] = {
             "detail": {"type": "object"},
         },
     },
+    "hil.FaultEvent": {
+        "title": "hil.FaultEvent",
+        "description": "the start or end of a fault injection (faults.md)",
+        "type": "object",
+        "properties": {
+            "sim_time_s": _NUMBER_OR_TOKEN,
+            "event": {"type": "string", "enum": ["start", "end"]},
+            "injection": {"type": "object"},
+        },
+    },
     # foxglove.Log as JSON schema (https://docs.foxglove.dev/docs/visualization/message-schemas/log)
     "foxglove.Log": {
         "title": "foxglove.Log",
@@ -194,6 +205,7 @@ TOPIC_SCHEMAS: Final = {
     TOPIC_TIMING: "hil.TickTiming",
     TOPIC_GATE_STATUS: "hil.GateStatus",
     TOPIC_GATE_EVENTS: "hil.GateEvent",
+    TOPIC_FAULTS: "hil.FaultEvent",
     TOPIC_LOG: "foxglove.Log",
     TOPIC_RUN_INFO: "hil.RunInfo",
     TOPIC_RUN_END: "hil.RunEnd",

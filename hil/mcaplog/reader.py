@@ -45,6 +45,7 @@ class RunLog:
     summary: dict[str, Any] | None
     gate_status: list[dict[str, Any]] = field(default_factory=list)
     gate_events: list[dict[str, Any]] = field(default_factory=list)
+    fault_events: list[dict[str, Any]] = field(default_factory=list)  # /bench/faults
     logs: list[dict[str, Any]] = field(default_factory=list)
     raw_counts: dict[str, int] = field(default_factory=dict)
 
@@ -89,6 +90,7 @@ def _run_log(stream: RunStream, frames: list[FrameRecord], periods: list[PeriodR
                   attachment_media_types=stream.attachment_media_types, frames=frames,
                   periods=periods, end=stream.end, summary=stream.summary,
                   gate_status=stream.gate_status, gate_events=stream.gate_events,
+                  fault_events=stream.fault_events,
                   logs=stream.logs, raw_counts=dict(stream.raw_counts))
 
 

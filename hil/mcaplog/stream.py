@@ -128,6 +128,7 @@ class RunStream:
         self.summary: dict[str, Any] | None = None
         self.gate_status: list[dict[str, Any]] = []
         self.gate_events: list[dict[str, Any]] = []
+        self.fault_events: list[dict[str, Any]] = []  # /bench/faults, in file order
         self.logs: list[dict[str, Any]] = []
         self.frame_counts = {"rx": 0, "tx": 0}  # decoded frames per direction (after a pass)
         self.periods_read = 0
@@ -168,6 +169,7 @@ class RunStream:
         """Frames and periods in ``seq`` order, decoded one at a time."""
         self.end, self.summary = None, None
         self.gate_status, self.gate_events, self.logs = [], [], []
+        self.fault_events = []
         self.frame_counts = {"rx": 0, "tx": 0}
         self.periods_read = 0
         self._last_seq: int | None = None
@@ -253,6 +255,9 @@ class RunStream:
         elif topic == layout.TOPIC_GATE_EVENTS:
             self.gate_events.append(d if plain else layout.untokenize_fields(
                 d, _EVENT_STR_FIELDS))
+        elif topic == layout.TOPIC_FAULTS:
+            self.fault_events.append(d if plain else layout.untokenize_fields(
+                d, frozenset({"event", "injection"})))
         elif topic == layout.TOPIC_LOG:
             if not self._keep_all:
                 self.logs.clear()

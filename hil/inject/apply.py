@@ -1,0 +1,216 @@
+"""The bench's frames as an injection disturbs them (``faults.md``), and nothing more.
+
+:class:`Injector` is asked, for every bench frame about to be encoded, what to
+send instead (:meth:`Injector.frames`): nothing (``drop``), the frame with a
+signal forced, frozen, offset, scaled, noisy or invalid (E2E valid: the CRC is
+computed over the disturbed payload), with a wrong CRC, a frozen, repeated or
+skipping alive counter, a wrong length, or twice. Outside an injection the
+frame is the codec's own, and the counters and CRCs stay consistent across
+one: a frozen counter runs on underneath (the frame after the freeze carries
+the next counter as if nothing happened), a dropped frame consumes none. An
+injection starts at its sim time (``at_s``) or at the first period whose plant
+has travelled ``at_m``; :meth:`Injector.update` is told each period's time
+and position and reports each start and end (``on_event``: ``/bench/faults``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import can
+import numpy as np
+
+from hil.codec import Codec
+from hil.dbcattrs import signal_bounds
+from hil.inject.spec import FaultInjection, InjectionError
+
+FrameOut = tuple[dict[str, float], can.Message]
+EventSink = Callable[[float, str, dict[str, Any]], None]
+CRC_FLIP = 0xFF  # what a `crc` injection XORs into the CRC byte
+
+
+@dataclass
+class _State:
+    inj: FaultInjection
+    start_s: float | None = None  # resolved (at_m: once the plant got there)
+    ended: bool = False
+    frames: int = 0  # frames disturbed so far
+    frozen_value: float | None = None
+    frozen_counter: int | None = None
+    rng: np.random.Generator | None = None
+
+    def active(self, t_s: float) -> bool:
+        return (self.start_s is not None and not self.ended
+                and self.start_s - 1e-9 <= t_s < self.start_s + self.inj.duration_s - 1e-9)
+
+
+def injection_json(inj: FaultInjection) -> dict[str, Any]:
+    d = asdict(inj)
+    d["label"] = inj.label()
+    return d
+
+
+class Injector:
+    """Applies ``injections`` to the frames of ``codec`` (see the module docstring)."""
+
+    def __init__(self, injections: Sequence[FaultInjection], codec: Codec,
+                 on_event: EventSink | None = None) -> None:
+        self.codec = codec
+        self.on_event = on_event
+        self._states = [_State(inj) for inj in injections]
+        self._by_message: dict[str, list[_State]] = {}
+        for st in self._states:
+            self._check(st.inj)
+            if st.inj.kind == "signal_noise":
+                st.rng = np.random.default_rng(int(st.inj.params["seed"]))
+            self._by_message.setdefault(st.inj.message, []).append(st)
+
+    def _check(self, inj: FaultInjection) -> None:
+        prot = self.codec.protection(inj.message)
+        if inj.kind == "crc" and prot.crc_signal is None:
+            raise InjectionError(f"{inj.where}.kind", f"{inj.message} carries no CRC")
+        if inj.kind.startswith("counter_") and prot.counter_signal is None:
+            raise InjectionError(f"{inj.where}.kind", f"{inj.message} has no alive counter")
+        if inj.kind == "dlc":
+            length = self.codec.db.get_message_by_name(inj.message).length
+            if inj.params["dlc"] == length:
+                raise InjectionError(f"{inj.where}.dlc", f"{inj.message} is {length} bytes "
+                                     "long already")
+        if inj.signal is not None and inj.kind == "signal_value":
+            lo, hi = self._bounds(inj)
+            if not lo <= inj.params["value"] <= hi:
+                raise InjectionError(f"{inj.where}.value", f"{inj.params['value']:g} is outside "
+                                     f"{inj.message}.{inj.signal}'s range [{lo:g}, {hi:g}] "
+                                     "(for the reserved invalid value: signal_invalid)")
+
+    def _bounds(self, inj: FaultInjection) -> tuple[float, float]:
+        assert inj.signal is not None
+        sig = self.codec.db.get_message_by_name(inj.message).get_signal_by_name(inj.signal)
+        return signal_bounds(sig)
+
+    def disturbs(self, message: str) -> bool:
+        return message in self._by_message
+
+    @property
+    def injections(self) -> tuple[FaultInjection, ...]:
+        return tuple(st.inj for st in self._states)
+
+    # ---------------------------------------------------------------- timing
+    def update(self, t_s: float, position_m: float) -> None:
+        """The period at sim time ``t_s`` with the plant at ``position_m``: starts and ends."""
+        for st in self._states:
+            inj = st.inj
+            if st.start_s is None:
+                if inj.at_s is not None and t_s >= inj.at_s - 1e-9:
+                    st.start_s = inj.at_s
+                elif inj.at_m is not None and position_m >= inj.at_m:
+                    st.start_s = t_s
+                if st.start_s is not None:
+                    self._event(st.start_s, "start", st)
+            if (st.start_s is not None and not st.ended
+                    and t_s >= st.start_s + inj.duration_s - 1e-9):
+                st.ended = True
+                self._event(st.start_s + inj.duration_s, "end", st)
+
+    def _event(self, t_s: float, event: str, st: _State) -> None:
+        if self.on_event is not None:
+            detail = injection_json(st.inj)
+            detail["start_s"] = st.start_s
+            detail["frames_disturbed"] = st.frames
+            self.on_event(t_s, event, detail)
+
+    # ---------------------------------------------------------------- frames
+    def frames(self, message: str, signals: dict[str, float], t_s: float) -> list[FrameOut]:
+        """What to send for one due frame of ``message`` at ``t_s`` (possibly nothing)."""
+        active = [st for st in self._by_message.get(message, ()) if st.active(t_s)]
+        if not active:
+            return [(signals, self.codec.encode(message, signals))]
+        signals = dict(signals)
+        for st in active:
+            if st.inj.kind == "drop":
+                st.frames += 1
+                return []
+            if st.inj.signal is not None and st.inj.kind != "signal_invalid":
+                signals[st.inj.signal] = self._signal(st, signals[st.inj.signal])
+        for st in active:
+            if st.inj.kind == "counter_skip":
+                self.codec.skip_tx_counter(message, int(st.inj.params["skip"]) - 1)
+        msg = self.codec.encode(message, signals)
+        out_signals = signals
+        copies = 1
+        for st in active:
+            st.frames += 1
+            kind = st.inj.kind
+            if kind == "signal_invalid":
+                msg, out_signals = self._invalid(st, msg, out_signals)
+            elif kind == "crc":
+                if st.frames % int(st.inj.params["every"]) == 0:
+                    data = bytearray(msg.data)
+                    data[self.codec.protection(message).crc_byte] ^= CRC_FLIP
+                    msg = _message(msg, data)
+            elif kind == "counter_freeze":
+                counter = self.codec.counter_in(message, msg.data)
+                if st.frozen_counter is None:
+                    st.frozen_counter = counter
+                else:  # the codec's own counter ran on (it advanced in encode above)
+                    msg = self.codec.encode(message, signals, counter=st.frozen_counter)
+            elif kind == "dlc":
+                n = int(st.inj.params["dlc"])
+                short = bytes(msg.data[:n]).ljust(n, b"\0")
+                msg = can.Message(arbitration_id=msg.arbitration_id,
+                                  is_extended_id=msg.is_extended_id, dlc=n, data=short,
+                                  check=False)
+            elif kind == "duplicate" or (kind == "counter_repeat" and st.frames == 1):
+                copies = 2
+        return [(out_signals, msg)] * copies
+
+    def _signal(self, st: _State, value: float) -> float:
+        kind, p = st.inj.kind, st.inj.params
+        if kind == "signal_freeze":
+            if st.frozen_value is None:
+                st.frozen_value = value
+            return st.frozen_value
+        if kind == "signal_value":
+            return float(p["value"])
+        if kind == "signal_offset":
+            value = value + float(p["value"])
+        elif kind == "signal_gain":
+            value = value * float(p["value"])
+        elif kind == "signal_noise":
+            assert st.rng is not None
+            value = value + float(st.rng.normal(0.0, float(p["sigma"])))
+        lo, hi = self._bounds(st.inj)  # a disturbed sensor saturates like a real one
+        return lo if value < lo else hi if value > hi else value
+
+    def _invalid(self, st: _State, msg: can.Message, signals: Mapping[str, float]
+                 ) -> tuple[can.Message, dict[str, float]]:
+        name, signal = st.inj.message, st.inj.signal
+        assert signal is not None
+        sig = self.codec.db.get_message_by_name(name).get_signal_by_name(signal)
+        raw = -(1 << (sig.length - 1)) if sig.is_signed else (1 << sig.length) - 1
+        data = self.codec.with_raw(name, msg.data, signal, raw)
+        out = dict(signals)
+        out[signal] = raw * float(sig.scale) + float(sig.offset)
+        return _message(msg, data), out
+
+
+def _message(like: can.Message, data: bytes | bytearray) -> can.Message:
+    return can.Message(arbitration_id=like.arbitration_id, is_extended_id=like.is_extended_id,
+                       dlc=len(data), data=data, check=False)
+
+
+def check_injections(injections: Sequence[FaultInjection], codec: Codec, bench_node: str,
+                     clock: str | None) -> None:
+    """The injections against the run's DBC: bench messages, not the clock, real signals."""
+    from hil.inject.spec import check_against
+
+    bench: dict[str, list[str]] = {}
+    for m in codec.db.messages:
+        if bench_node in m.senders:
+            prot = codec.protection(m.name)
+            skip = {prot.crc_signal, prot.counter_signal}
+            bench[m.name] = [s.name for s in m.signals if s.name not in skip]
+    check_against(injections, bench, clock)
+

@@ -1,0 +1,264 @@
+"""Fault injection (hil.inject, faults.md): each kind disturbs exactly its frames, and no more.
+
+The injector is driven period by period as the transmitter drives it, and every frame it
+hands out is decoded by a second codec with its own receive counters (what a controller
+sees): the injected error appears on exactly the frames inside the injection, and the
+frames before and after decode clean, counters included. The end-to-end test reads the
+same back from a real run's MCAP (``/can/tx`` as sent, ``/bench/faults``).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+
+from hil.codec import Codec
+from hil.errors import ConfigError, ScenarioError
+from hil.inject.apply import Injector, check_injections
+from hil.inject.spec import KINDS, FaultInjection, InjectionError, from_table, parse
+from hil.scenario import load
+
+WHEEL = {"WheelSpeed": 20.0, "WheelPulseCount": 7.0}
+PERIODS = 40  # 0.00 .. 0.39 s; the injections run from 0.10 s for 0.05 s (5 frames)
+
+
+def _run(inj: FaultInjection, message: str = "BENCH_Wheel",
+         signals: dict[str, float] | None = None) -> list[tuple[int, list[tuple]]]:
+    """(period, [(errors, signals, data)]) for each period, as a receiver decodes them."""
+    tx, rx = Codec.load(), Codec.load()
+    events: list[tuple[float, str]] = []
+    injector = Injector([inj], tx, lambda t, e, d: events.append((round(t, 3), e)))
+    out = []
+    for k in range(PERIODS):
+        t = k * 0.01
+        injector.update(t, position_m=k * 0.1)
+        frames = injector.frames(message, dict(signals or WHEEL), t)
+        decoded = []
+        for _, msg in frames:
+            d = rx.decode(msg)
+            decoded.append((tuple(e.name for e in d.errors), d.signals, bytes(msg.data)))
+        out.append((k, decoded))
+    assert events == [(0.1, "start"), (0.15, "end")], events
+    return out
+
+
+def _inside(k: int) -> bool:
+    return 10 <= k < 15
+
+
+def _fault(kind: str, **kw: object) -> FaultInjection:
+    entry = {"kind": kind, "message": kw.pop("message", "BENCH_Wheel"), "at_s": 0.1,
+             "duration_s": 0.05, **kw}
+    return from_table(entry, "fault[0]")
+
+
+def _clean_outside(frames: list[tuple[int, list[tuple]]]) -> None:
+    for k, decoded in frames:
+        if not _inside(k) and k not in (15,):  # 15: the first frame after (checked apart)
+            assert len(decoded) == 1 and decoded[0][0] == (), (k, decoded)
+
+
+def test_crc_breaks_exactly_the_frames_inside_and_every_nth() -> None:
+    frames = _run(_fault("crc"))
+    _clean_outside(frames)
+    for k, decoded in frames:
+        if _inside(k):
+            assert decoded[0][0] == ("BAD_CRC",), k
+    # the counters run on through the injection (the receiver, which ignores the counter
+    # of a frame with a bad CRC, then sees a jump: that is its rule, not a second fault)
+    codec = Codec.load()
+    assert [codec.counter_in("BENCH_Wheel", d[0][2]) for _, d in frames] == [
+        k % 16 for k in range(PERIODS)]
+    every = _run(_fault("crc", every=2))
+    assert [("BAD_CRC" in d[0][0]) for k, d in every if _inside(k)] == [
+        False, True, False, True, False]
+
+
+def test_counter_freeze_runs_on_underneath() -> None:
+    frames = _run(_fault("counter_freeze"))
+    _clean_outside(frames)
+    inside = [d[0] for k, d in frames if _inside(k)]
+    assert inside[0][0] == ()  # the first frame carries the counter it would have
+    assert all(errors == ("REPEATED_COUNTER",) for errors, _, _ in inside[1:])
+    # the frame after the freeze carries the counter as if nothing had happened: 15 % 16
+    after = frames[15][1][0]
+    assert Codec.load().counter_in("BENCH_Wheel", after[2]) == 15
+    assert after[0] == ("SKIPPED_COUNTER",)  # the receiver last saw the frozen value
+
+
+def test_counter_skip_jumps_on_every_frame_inside() -> None:
+    frames = _run(_fault("counter_skip", skip=3))
+    _clean_outside(frames)
+    assert all(d[0][0] == ("SKIPPED_COUNTER",) for k, d in frames if _inside(k))
+    assert frames[15][1][0][0] == ()  # then +1 from the last sent
+
+
+def test_counter_repeat_and_duplicate_send_twice() -> None:
+    rep = _run(_fault("counter_repeat"))
+    _clean_outside(rep)
+    assert [len(d) for k, d in rep if _inside(k)] == [2, 1, 1, 1, 1]
+    assert rep[10][1][1][0] == ("REPEATED_COUNTER",) and rep[10][1][1][2] == rep[10][1][0][2]
+    dup = _run(_fault("duplicate"))
+    _clean_outside(dup)
+    assert all(len(d) == 2 and d[1][0] == ("REPEATED_COUNTER",) for k, d in dup if _inside(k))
+    assert dup[15][1][0][0] == ()
+
+
+def test_dlc_and_drop() -> None:
+    short = _run(_fault("dlc", dlc=6))
+    _clean_outside(short)
+    assert all(len(d[0][2]) == 6 and "WRONG_DLC" in d[0][0] for k, d in short if _inside(k))
+    drop = _run(_fault("drop"))
+    _clean_outside(drop)
+    assert [len(d) for k, d in drop if _inside(k)] == [0] * 5
+    assert drop[15][1][0][0] == ()  # a withheld frame consumes no counter
+
+
+@pytest.mark.parametrize(("kind", "extra", "expect"), [
+    ("signal_value", {"value": 0.0}, lambda v: v == 0.0),
+    ("signal_offset", {"value": 5.0}, lambda v: v == pytest.approx(25.0)),
+    ("signal_gain", {"value": 0.5}, lambda v: v == pytest.approx(10.0)),
+    ("signal_freeze", {}, lambda v: v == pytest.approx(20.0)),
+    ("signal_noise", {"sigma": 1.0, "seed": 4}, lambda v: v != 20.0 and abs(v - 20) < 6),
+])
+def test_signal_kinds_keep_e2e_valid(kind: str, extra: dict[str, float], expect: object) -> None:
+    frames = _run(_fault(kind, signal="WheelSpeed", **extra))
+    _clean_outside(frames)
+    for k, decoded in frames:
+        errors, signals, _ = decoded[0]
+        assert errors == (), (k, errors)  # E2E valid: the CRC covers the disturbed value
+        if _inside(k):
+            assert expect(signals["WheelSpeed"]), (k, signals)  # type: ignore[operator]
+        else:
+            assert signals["WheelSpeed"] == pytest.approx(20.0)
+
+
+def test_signal_invalid_sends_the_reserved_raw_value_with_a_good_crc() -> None:
+    frames = _run(_fault("signal_invalid", signal="WheelSpeed"))
+    _clean_outside(frames)
+    for k, decoded in frames:
+        if _inside(k):
+            errors, _, data = decoded[0]
+            assert errors == ("OUT_OF_RANGE",), errors  # only that: CRC and counter good
+            assert int.from_bytes(data[2:4], "little") == 0xFFFF
+    motor = _run(_fault("signal_invalid", message="BENCH_Motor", signal="MotorSpeed"),
+                 "BENCH_Motor", {"MotorSpeed": 100.0, "IqMeasured": 1.0, "MotorCaseTemp": 30.0})
+    data = motor[12][1][0][2]
+    assert int.from_bytes(data[2:4], "little", signed=True) == -32768  # most negative
+
+
+def test_a_start_at_a_distance_begins_when_the_plant_gets_there() -> None:
+    tx = Codec.load()
+    events: list[tuple[float, str]] = []
+    inj = from_table({"kind": "drop", "message": "BENCH_Wheel", "at_m": 2.05,
+                      "duration_s": 0.03}, "fault[0]")
+    injector = Injector([inj], tx, lambda t, e, d: events.append((round(t, 3), e)))
+    sent = []
+    for k in range(40):
+        injector.update(k * 0.01, position_m=k * 0.1)
+        sent.append(len(injector.frames("BENCH_Wheel", dict(WHEEL), k * 0.01)))
+    assert events == [(0.21, "start"), (0.24, "end")]
+    assert [k for k, n in enumerate(sent) if n == 0] == [21, 22, 23]
+
+
+@pytest.mark.parametrize(("text", "fragment"), [
+    ("BENCH_Wheel:crc@12s+0.3s", None),
+    ("BENCH_Battery.PackTemp:signal_offset=5@0s+60s", None),
+    ("BENCH_Pedal:counter_skip=3@40m+0.5s", None),
+    ("BENCH_Wheel.WheelSpeed:signal_noise=0.5,seed=3@1s+2s", None),
+    ("BENCH_Wheel:crc", "expected MESSAGE"),
+    ("BENCH_Wheel:warp@1s+1s", "unknown kind 'warp'"),
+    ("BENCH_Wheel:flood@1s+1s", "is not built yet"),
+    ("BENCH_Wheel:drop=3@1s+1s", "drop takes no value"),
+    ("BENCH_Wheel:signal_value@1s+1s", "acts on a signal"),
+    ("BENCH_Wheel.WheelSpeed:crc@1s+1s", "acts on the whole frame"),
+    ("BENCH_Wheel:dlc=9@1s+1s", "0..8 bytes"),
+    ("BENCH_Wheel:crc=x@1s+1s", "'x' is not an integer"),
+    ("BENCH_Wheel:crc@1s+0s", "must be above 0"),
+])
+def test_the_command_line_grammar(text: str, fragment: str | None) -> None:
+    if fragment is None:
+        inj = parse(text)
+        assert inj.where == f"--fault {text!r}"
+        return
+    with pytest.raises(InjectionError, match=fragment):
+        parse(text)
+
+
+def test_faults_are_checked_against_the_dbc() -> None:
+    codec = Codec.load()
+    good = parse("BENCH_Wheel.WheelSpeed:signal_value=0@1s+1s")
+    check_injections([good], codec, "BENCH", "BENCH_Clock")
+    for text, fragment in (("BENCH_Clock:crc@1s+1s", "is the clock"),
+                           ("MCU_Command:crc@1s+1s", "is not a bench message"),
+                           ("BENCH_Wheel.Speed:signal_value=1@1s+1s", "has no signal 'Speed'")):
+        with pytest.raises(ConfigError, match=fragment):
+            check_injections([parse(text)], codec, "BENCH", "BENCH_Clock")
+    with pytest.raises(ConfigError, match=r"outside BENCH_Wheel\.WheelSpeed's range"):
+        Injector([parse("BENCH_Wheel.WheelSpeed:signal_value=700@1s+1s")], codec)
+    with pytest.raises(ConfigError, match="8 bytes long already"):
+        Injector([parse("BENCH_Wheel:dlc=8@1s+1s")], codec)
+    assert set(KINDS) >= {"drop", "crc", "counter_freeze", "signal_invalid"}
+
+
+def test_a_scenario_fault_table_names_its_key(tmp_path: Path) -> None:
+    base = ("name = 't'\nduration_s = 10.0\n[route]\nposition_m = [0.0]\ngrade = [0.0]\n")
+    for table, key, fragment in (
+            ("kind = 'crc'\nmessage = 'BENCH_Wheel'\nat_s = 1.0\nduration_s = 1.0\nevery = 0\n",
+             "fault[0].every", "at least 1"),
+            ("kind = 'crc'\nmessage = 'BENCH_Wheel'\nat_s = 1.0\nduration_s = 1.0\nsigma = 1\n",
+             "fault[0].sigma", "crc takes every"),
+            ("kind = 'crc'\nmessage = 'BENCH_Wheel'\nduration_s = 1.0\n", "fault[0]",
+             "exactly one of at_s and at_m"),
+            ("kind = 'crc'\nmessage = 'BENCH_Wheel'\nat_s = 11.0\nduration_s = 1.0\n",
+             "fault[0].at_s", "before the end of the run"),
+            ("kind = 'crc'\nmessage = 'BENCH_Wheel'\nat_s = 1.0\nduration_s = 1.0\n"
+             "expect = 'maybe'\n", "fault[0].expect", "one of react, tolerate")):
+        path = tmp_path / "s.toml"
+        path.write_text(base + "[[fault]]\n" + table)
+        with pytest.raises(ScenarioError) as err:
+            load(str(path))
+        assert err.value.key == key and fragment in str(err.value), (key, str(err.value))
+
+
+@pytest.mark.sealed
+@pytest.mark.heavy
+def test_a_run_logs_each_injection_and_sends_the_frames_as_disturbed(tmp_path: Path) -> None:
+    """A real LOCKSTEP run: /bench/faults has each start and end, /can/tx the frames."""
+    from hil.mcaplog.reader import read_run
+
+    scenario = tmp_path / "f.toml"
+    scenario.write_text(
+        "name = 'f'\nduration_s = 6.0\nrequired_gates = []\n[route]\nposition_m = [0.0]\n"
+        "grade = [0.0]\n[rider]\ntarget_speed_kmh = 20.0\n"
+        "[[fault]]\nkind = 'crc'\nmessage = 'BENCH_Motor'\nat_s = 2.0\nduration_s = 0.05\n")
+    argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario", str(scenario),
+            "--controller", "hil-controller", "--interface", "udp_multicast",
+            "--channel", "239.74.163.9", "--time-mode", "lockstep", "--out", str(tmp_path / "o"),
+            "--quiet", "--no-report", "--fault", "BENCH_Wheel.WheelSpeed:signal_invalid@3s+0.03s"]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=300,
+                          stdin=subprocess.DEVNULL)
+    assert (tmp_path / "o" / "summary.json").exists(), proc.stdout + proc.stderr
+    log = read_run(tmp_path / "o" / "f.mcap")
+    assert [(e["event"], round(e["sim_time_s"], 3), e["injection"]["kind"])
+            for e in log.fault_events] == [
+        ("start", 2.0, "crc"), ("end", 2.05, "crc"),
+        ("start", 3.0, "signal_invalid"), ("end", 3.03, "signal_invalid")]
+    rx = Codec.load()
+    bad: dict[str, list[float]] = {}
+    for f in log.frames:
+        if f.direction != "tx" or f.message not in ("BENCH_Motor", "BENCH_Wheel"):
+            continue
+        d = rx.decode(can.Message(arbitration_id=f.arbitration_id, data=f.data,
+                                  is_extended_id=False))
+        if d.errors and f.sim_time_s >= 0:
+            bad.setdefault(f"{f.message}:{','.join(e.name for e in d.errors)}", []).append(
+                round(f.sim_time_s, 2))
+    # after the bad CRCs a receiver (ignoring their counters) sees one jump, at 2.05
+    assert bad == {"BENCH_Motor:BAD_CRC": [2.0, 2.01, 2.02, 2.03, 2.04],
+                   "BENCH_Motor:SKIPPED_COUNTER": [2.05],
+                   "BENCH_Wheel:OUT_OF_RANGE": [3.0, 3.01, 3.02]}, bad
