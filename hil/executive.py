@@ -232,7 +232,14 @@ class Executive:
         """
         running = self.recorder.running
         if running:
-            self._period_suppressed = self.dropouts.active(self._sim_time_s())
+            # withheld on purpose (a drop-out, or a fault injection's drop): not a bench fault
+            t_s = self._sim_time_s()
+            injector = self.transmitter.injector
+            dropped: tuple[str, ...] = ()
+            if injector is not None:
+                self.transmitter.update_injections(t_s, self._row if row is None else row)
+                dropped = injector.dropping(t_s)
+            self._period_suppressed = tuple(dict.fromkeys(self.dropouts.active(t_s) + dropped))
         return self.transmitter.prepare(run_state, self._sim_ms if running else self.idle_ms,
                                         self._sim_ms, self._row if row is None else row, running)
 
@@ -352,6 +359,13 @@ class Executive:
             gc.unfreeze()
             self._stop()
         wall_s = (self.clock_ns() - wall_start_ns) / 1e9
+        injector = self.transmitter.injector
+        if injector is not None:
+            injector.finish(self._sim_time_s())
+            for label in injector.unapplied:
+                what = f"fault injection disturbed no frame: {label}"
+                log.warning("%s", what)
+                self.warn(what)
         return RunEnd(
             seq=self.recorder.next_seq(), sim_time_s=self._sim_time_s(), wall_duration_s=wall_s,
             frames_rx=self.counters.frames_rx, frames_tx=self.counters.frames_tx,

@@ -85,4 +85,7 @@ def _idle_until_answered(exe: Executive) -> None:
                 f"no {exe.command_name} from the controller within "
                 f"{exe.cfg.start_timeout_s:.0f} s "
                 f"(sent {exe.counters.frames_tx} frames, received "
-                f"{exe.counters.frames_rx}); is it on the same bus and channel?")
+                f"{exe.counters.frames_rx}"
+                + (f"; {exe.idle_periods_held} IDLE periods held while it was busy: it never "
+                   "waited for a frame" if exe.idle_periods_held else "")
+                + "); is it on the same bus and channel?")

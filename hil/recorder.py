@@ -77,10 +77,11 @@ def tx_frame_record(name: str, signals: Mapping[str, float], msg: can.Message,
     data = bytes(msg.data)
     sig = dict(signals)
     prot = codec.protection(name)
-    if prot.crc_signal is not None:
-        sig[prot.crc_signal] = float(data[prot.crc_byte])
-    if prot.counter_signal is not None:
-        sig[prot.counter_signal] = float(codec.counter_in(name, data) or 0)
+    if len(data) == codec.db.get_message_by_name(name).length:  # not a dlc fault's frame
+        if prot.crc_signal is not None:
+            sig[prot.crc_signal] = float(data[prot.crc_byte])
+        if prot.counter_signal is not None:
+            sig[prot.counter_signal] = float(codec.counter_in(name, data) or 0)
     return FrameRecord(
         seq=0, sim_time_s=sim_time_s, wall_time_ns=wall_time_ns, direction=DIRECTION_TX,
         arbitration_id=msg.arbitration_id, is_extended_id=bool(msg.is_extended_id),

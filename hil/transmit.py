@@ -66,8 +66,7 @@ class Transmitter:
         out: list[Prepared] = []
         injector = self.injector if running else None
         if injector is not None:
-            position = float(row[self._position_col]) if self._position_col is not None else 0.0
-            injector.update(t_s, position)
+            self.update_injections(t_s, row)
         for name in self.schedule.due(schedule_ms):
             if name == self._clock_name and self.clock is not None:
                 signals = self.clock.signals(run_state, sim_ms, self.time_mode, self.time_scale)
@@ -78,11 +77,20 @@ class Transmitter:
             else:
                 signals = self.mapper.signals(name, row)
             if injector is not None and injector.disturbs(name):
-                out.extend(Prepared(name, s, m, disturbed=True)
+                # inside an injection the frame is sent as disturbed (REALTIME does not
+                # re-make it for a later row: its values are the row it was made from)
+                hit = injector.active(name, t_s)
+                out.extend(Prepared(name, s, m, disturbed=hit)
                            for s, m in injector.frames(name, signals, t_s))
                 continue
             out.append(Prepared(name, signals, self.codec.encode(name, signals)))
         return out
+
+    def update_injections(self, t_s: float, row: np.ndarray) -> None:
+        """Start and end the fault injections due by ``t_s`` (idempotent)."""
+        if self.injector is not None:
+            position = float(row[self._position_col]) if self._position_col is not None else 0.0
+            self.injector.update(t_s, position)
 
     def reprepare(self, prepared: list[Prepared], row: np.ndarray) -> list[Prepared]:
         """The same frames (same alive counters) for another plant output row."""

@@ -36,11 +36,14 @@ def _datasets() -> list[tuple[str, np.ndarray]]:
         ("currents", np.abs(rng.normal(10.0, 8.0, 6_000)).round(3)),
         ("negative and positive", rng.normal(0.0, 1e-6, 2_001)),
         ("tiny", np.array([3.0, 1.0])),
+        ("subnormal spread", np.array([0.0, 5e-324] * 50)),
+        ("huge spread", np.array([-1e308, 1e308, 0.0] * 50)),
+        ("ulps", 1.0 + np.arange(300) * np.finfo(np.float64).eps),
         ("single", np.array([42.0])),
     ]
 
 
-@pytest.mark.parametrize("buffer_values", [1, 64, 1_000_000])
+@pytest.mark.parametrize("buffer_values", [1, 64, 10_000, 1_000_000])  # the last: numpy
 @pytest.mark.parametrize(("name", "values"), _datasets(), ids=[n for n, _ in _datasets()])
 def test_percentiles_equal_numpy_bit_for_bit(name: str, values: np.ndarray,
                                              buffer_values: int) -> None:

@@ -9,6 +9,7 @@ same back from a real run's MCAP (``/can/tx`` as sent, ``/bench/faults``).
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -203,6 +204,50 @@ def test_faults_are_checked_against_the_dbc() -> None:
     with pytest.raises(ConfigError, match="8 bytes long already"):
         Injector([parse("BENCH_Wheel:dlc=8@1s+1s")], codec)
     assert set(KINDS) >= {"drop", "crc", "counter_freeze", "signal_invalid"}
+    for specs, fragment in (
+            (["BENCH_Wheel.WheelPulseCount:signal_invalid@1s+1s"], "reserves no invalid value"),
+            (["BENCH_Wheel:counter_skip=16@1s+1s"], "counts to 15"),
+            (["BENCH_Wheel:crc@1s+1s", "BENCH_Wheel:crc@1.5s+1s"], "one injection at a time"),
+            (["BENCH_Wheel:crc@1s+1s", "BENCH_Wheel:drop@5m+1s"], "could overlap")):
+        with pytest.raises(ConfigError, match=fragment):
+            Injector([parse(t) for t in specs], codec)
+    Injector([parse("BENCH_Wheel:crc@1s+1s"), parse("BENCH_Wheel:drop@2s+1s")], codec)
+
+
+def test_a_short_frame_is_recorded_as_sent() -> None:
+    """dlc=0 and dlc=1: no CRC or counter byte to read; the record keeps the bytes sent."""
+    from hil.recorder import tx_frame_record
+
+    codec = Codec.load()
+    for n in (0, 1):
+        injector = Injector([parse(f"BENCH_Wheel:dlc={n}@0s+1s")], codec)
+        injector.update(0.0, 0.0)
+        [(signals, msg)] = injector.frames("BENCH_Wheel", dict(WHEEL), 0.0)
+        rec = tx_frame_record("BENCH_Wheel", signals, msg, 0.0, 0, codec)
+        assert rec.data == bytes(n) or len(rec.data) == n
+        assert rec.dlc == n and "BENCH_Wheel_CRC" not in (rec.signals or {})
+
+
+def test_an_injection_running_at_the_end_is_ended_and_one_that_hit_nothing_is_named() -> None:
+    codec = Codec.load()
+    events: list[tuple[float, str]] = []
+    injector = Injector([parse("BENCH_Wheel:crc@0.1s+5s"),
+                         parse("BENCH_Battery:drop@0.02s+0.05s"),
+                         parse("BENCH_Pedal:crc@100m+1s")], codec,
+                        lambda t, e, d: events.append((round(t, 3), e)))
+    for k in range(30):
+        t = k * 0.01
+        injector.update(t, 0.0)
+        for name in ("BENCH_Wheel", "BENCH_Pedal") + (("BENCH_Battery",) if k % 10 == 0
+                                                      else ()):
+            injector.frames(name, dict(WHEEL) if name == "BENCH_Wheel" else {
+                "BENCH_Pedal": {"PedalTorque": 1.0, "Cadence": 60.0},
+                "BENCH_Battery": {"PackVoltage": 48.0, "PackCurrent": 1.0, "SOC": 80.0,
+                                  "PackTemp": 25.0}}[name], t)
+    injector.finish(0.3)
+    assert events == [(0.02, "start"), (0.07, "end"), (0.1, "start"), (0.3, "end")]
+    assert injector.unapplied == ["drop on BENCH_Battery at 0.02 s for 0.05 s",
+                                  "crc on BENCH_Pedal at 100 m for 1 s"]
 
 
 def test_a_scenario_fault_table_names_its_key(tmp_path: Path) -> None:
@@ -239,7 +284,8 @@ def test_a_run_logs_each_injection_and_sends_the_frames_as_disturbed(tmp_path: P
     argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario", str(scenario),
             "--controller", "hil-controller", "--interface", "udp_multicast",
             "--channel", "239.74.163.9", "--time-mode", "lockstep", "--out", str(tmp_path / "o"),
-            "--quiet", "--no-report", "--fault", "BENCH_Wheel.WheelSpeed:signal_invalid@3s+0.03s"]
+            "--quiet", "--no-report", "--fault", "BENCH_Wheel.WheelSpeed:signal_invalid@3s+0.03s",
+            "--fault", "BENCH_Pedal:drop@4s+0.03s"]
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=300,
                           stdin=subprocess.DEVNULL)
     assert (tmp_path / "o" / "summary.json").exists(), proc.stdout + proc.stderr
@@ -247,7 +293,13 @@ def test_a_run_logs_each_injection_and_sends_the_frames_as_disturbed(tmp_path: P
     assert [(e["event"], round(e["sim_time_s"], 3), e["injection"]["kind"])
             for e in log.fault_events] == [
         ("start", 2.0, "crc"), ("end", 2.05, "crc"),
-        ("start", 3.0, "signal_invalid"), ("end", 3.03, "signal_invalid")]
+        ("start", 3.0, "signal_invalid"), ("end", 3.03, "signal_invalid"),
+        ("start", 4.0, "drop"), ("end", 4.03, "drop")]
+    # a withheld frame is a frame withheld on purpose, not one the bench failed to send
+    dropped = [round(p.sim_time_s, 2) for p in log.periods if "BENCH_Pedal" in p.suppressed]
+    assert dropped == [4.01, 4.02, 4.03], dropped
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["gates"]["bench_health"]["figures"]["bench_fault_periods"] == 0
     rx = Codec.load()
     bad: dict[str, list[float]] = {}
     for f in log.frames:

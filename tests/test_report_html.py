@@ -237,6 +237,8 @@ def check_report_dir(out: Path) -> dict[str, Any]:
         lead = row["text"]["requirement"]
         assert requirement(name) and requirement(name) in lead, name
         line = key_line(name, g)
+        if g["verdict"] in ("PASS", "FAIL"):  # a decided gate always has its key figure
+            assert line is not None, (name, g["figures"])
         if line is not None:
             assert line.text() in lead, (name, lead)
         if g["verdict"] == "FAIL":

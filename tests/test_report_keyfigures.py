@@ -28,11 +28,11 @@ def test_at_inside_and_outside_the_threshold(value: float, margin_text: str) -> 
 
 
 def test_a_figure_that_must_stay_above_its_threshold() -> None:
-    gate = {"figures": {"in_tolerance_fraction": 0.985},
-            "thresholds": {"min_in_tolerance_fraction": 0.99}}
+    gate = {"figures": {"in_tolerance_fraction": 0.985, "max_gap_s": 0.012},
+            "thresholds": {"min_in_tolerance_fraction": 0.99, "max_gap_s": 0.05}}
     line = key_line("command_timing", gate)
     assert line == KeyLine("periods in tolerance", 98.5, ">=", 99.0, "%")
-    assert line.text() == "periods in tolerance 98.5 % >= 99 %, over by 0.5 %"
+    assert line.text() == "periods in tolerance 98.5 % >= 99 %, short by 0.5 %"
 
 
 def test_a_gate_not_exercised_has_no_key_line_and_every_gate_has_its_words() -> None:
@@ -53,3 +53,22 @@ def test_every_gate_of_a_real_summary_gets_its_line() -> None:
         line = key_line(name, gate)
         if gate["verdict"] != "NOT_EXERCISED":
             assert line is not None and line.margin >= 0, name
+
+
+def test_the_line_never_contradicts_the_verdict() -> None:
+    near = KeyLine("cutoff latency", 30.0004, "<=", 30.0, "ms")
+    assert near.text() == "cutoff latency 30.0004 ms <= 30 ms, over by 0.0004 ms"
+    assert KeyLine("in tolerance", 99.96, ">=", 99.97, "%").text().endswith("short by 0.01 %")
+    # e2e: the kind nearest its own limit, not a sum over kinds
+    gate = {"figures": {"bad_crc": 1, "repeated_counter": 0, "skipped_counter": 0,
+                        "wrong_dlc": 0},
+            "thresholds": {"max_bad_crc": 0, "max_repeated_counter": 0,
+                           "max_skipped_counter": 3, "max_wrong_dlc": 0}}
+    line = key_line("e2e_integrity", gate)
+    assert line is not None and line.text() == "bad CRCs 1 <= 0, over by 1"
+    # bench health: an overrun shows even when no frame was dropped
+    bench = {"figures": {"overruns": 2, "frames_dropped": 0, "lateness_judged": False},
+             "thresholds": {"max_overruns": 0, "max_frames_dropped": 0,
+                            "lateness_p99_max_us": 200}}
+    line = key_line("bench_health", bench)
+    assert line is not None and line.text() == "overruns 2 <= 0, over by 2"

@@ -94,8 +94,12 @@ def run(args: argparse.Namespace) -> int:
     scenario = load(args.scenario, known_gates=default_thresholds(),
                     droppable=tuple(m.name for m in binding.icd.sensors) if binding else None)
     if args.fault:
-        scenario = dataclasses.replace(
-            scenario, faults=scenario.faults + tuple(parse_fault(s) for s in args.fault))
+        extra = tuple(parse_fault(s) for s in args.fault)
+        for inj in extra:
+            if inj.at_s is not None and inj.at_s >= scenario.duration_s:
+                raise ConfigError(f"{inj.where}: starts at {inj.at_s:g} s, after the end of "
+                                  f"the run ({scenario.duration_s:g} s)")
+        scenario = dataclasses.replace(scenario, faults=scenario.faults + extra)
     mode, scale = parse_time_mode(args.time_mode or scenario.time_mode +
                                   (f":{scenario.time_scale}" if scenario.time_mode == "scaled"
                                    else ""))

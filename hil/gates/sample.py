@@ -16,7 +16,7 @@ keeps the one bin holding the wanted rank, until a bin holds one value or few
 enough to sort), then interpolates them with numpy's own formula
 (``numpy.lib._function_base_impl._lerp``). ``tests/test_gate_sample.py``
 checks the two against each other on random, duplicated and skewed data.
-A pass reads the file in chunks of 256 kB; a few passes per rank, about 3 MB of
+A pass reads the file in chunks of 128 kB; a few passes per rank, about 1 MB of
 temporaries at most.
 """
 
@@ -32,9 +32,10 @@ import numpy as np
 import numpy.typing as npt
 
 BUFFER_VALUES = 65_536  # 512 kB in memory; a 10 min run's 60 000 periods never spill
-SORT_VALUES = 16_384  # a narrowed range this small is sorted
-READ_VALUES = 32_768  # values a pass reads at a time (256 kB)
+SORT_VALUES = 4_096  # a narrowed range this small is sorted
+READ_VALUES = 16_384  # values a pass reads at a time (128 kB)
 BINS = 4_096  # per narrowing pass
+SPILL_VALUES = 8_192  # values written to the file at a time
 _F64 = np.dtype(np.float64)
 
 
@@ -71,11 +72,20 @@ class Sample:
         if self._file is None:
             # lives as long as the sample (closed by close() or when collected)
             self._file = tempfile.TemporaryFile(prefix="hil-sample-")  # noqa: SIM115
-        self._nans, self._min, self._max = self._totals()
+        # a slice at a time (64 kB: tens of microseconds, in the live bench's period path),
+        # not the whole buffer
+        n = min(len(self._buf), SPILL_VALUES)
+        head = np.frombuffer(self._buf, dtype=_F64)[:n]
+        nans = int(np.count_nonzero(np.isnan(head)))
+        self._nans += nans
+        if nans < n:
+            self._min = min(self._min, float(np.nanmin(head)))
+            self._max = max(self._max, float(np.nanmax(head)))
+        del head  # the buffer is resized below: no view may stay
         self._file.seek(0, 2)
-        self._buf.tofile(self._file)
-        self._spilled += len(self._buf)
-        self._buf = array("d")
+        self._buf[:n].tofile(self._file)
+        self._spilled += n
+        del self._buf[:n]
 
     def _totals(self) -> tuple[int, float, float]:
         """(NaNs, min, max) of every value: the spilled ones' and the buffer's."""
@@ -117,8 +127,9 @@ class Sample:
                     raise OSError("the sample's spill file is shorter than written")
                 left -= chunk.size
                 yield chunk
-        if self._buf:
-            yield np.frombuffer(self._buf, dtype=_F64)
+        values = np.frombuffer(self._buf, dtype=_F64)
+        for i in range(0, values.size, READ_VALUES):  # the buffer in slices too (views)
+            yield values[i:i + READ_VALUES]
 
     def percentiles(self, qs: Sequence[float]) -> list[float | None]:
         """``np.percentile(values, qs)`` (linear), None for each when there is no value."""
@@ -156,33 +167,62 @@ class Sample:
         return out
 
     def _order_statistic(self, rank: int, lo: float, hi: float) -> float:
-        """The value of 0-based ``rank`` in ascending order, exactly (all within [lo, hi])."""
-        below = 0  # values smaller than lo
+        """The value of 0-based ``rank`` in ascending order, exactly (all within [lo, hi]).
+
+        The narrowing works on order-preserving unsigned keys of the floats' bits
+        (:func:`_keys`), so a bin is a contiguous range of representable values: exact at
+        any magnitude or spread (no scale to overflow). -0.0 sorts just below +0.0 there,
+        where numpy holds them equal: a zero percentile may differ from numpy's in sign.
+        """
+        lo_k, hi_k = int(_keys(np.array([lo]))[0]), int(_keys(np.array([hi]))[0])
+        below = 0  # values with a key below lo_k
         while True:
-            if lo == hi:
-                return lo
+            if lo_k == hi_k:
+                return float(_floats(np.array([lo_k], dtype=np.uint64))[0])
+            lo_u, hi_u = np.uint64(lo_k), np.uint64(hi_k)
             inside = 0
             for chunk in self._chunks():
-                inside += int(np.count_nonzero((chunk >= lo) & (chunk <= hi)))
+                k = _keys(chunk)
+                inside += int(np.count_nonzero((k >= lo_u) & (k <= hi_u)))
             if inside <= self._sort:  # few enough: sort them
-                kept = [c[(c >= lo) & (c <= hi)] for c in self._chunks()]
-                return float(np.sort(np.concatenate(kept))[rank - below])
-            # one histogram pass over [lo, hi]: the bin map is monotonic, so each bin's
-            # values are a contiguous run of the sorted values, bounded by its min and max
-            scale = BINS / (hi - lo)
+                kept = []
+                for chunk in self._chunks():
+                    k = _keys(chunk)
+                    kept.append(k[(k >= lo_u) & (k <= hi_u)])
+                key = np.sort(np.concatenate(kept))[rank - below]
+                return float(_floats(np.array([key], dtype=np.uint64))[0])
+            # one histogram pass: bin = (key - lo) >> shift, at most BINS bins over the span
+            shift = np.uint64(max(0, (hi_k - lo_k).bit_length() - BINS.bit_length() + 1))
             counts = np.zeros(BINS, dtype=np.int64)
-            bin_min = np.full(BINS, math.inf)
-            bin_max = np.full(BINS, -math.inf)
+            bin_min = np.full(BINS, np.iinfo(np.uint64).max, dtype=np.uint64)
+            bin_max = np.zeros(BINS, dtype=np.uint64)
             for chunk in self._chunks():
-                c = chunk[(chunk >= lo) & (chunk <= hi)]
-                b = np.minimum(((c - lo) * scale).astype(np.int64), BINS - 1)
+                k = _keys(chunk)
+                k = k[(k >= lo_u) & (k <= hi_u)]
+                b = ((k - lo_u) >> shift).astype(np.intp)
                 counts += np.bincount(b, minlength=BINS)
-                np.minimum.at(bin_min, b, c)
-                np.maximum.at(bin_max, b, c)
+                np.minimum.at(bin_min, b, k)
+                np.maximum.at(bin_max, b, k)
             cumulative = np.cumsum(counts)
             j = int(np.searchsorted(cumulative, rank - below, side="right"))
             below += int(cumulative[j - 1]) if j else 0
-            lo, hi = float(bin_min[j]), float(bin_max[j])
+            lo_k, hi_k = int(bin_min[j]), int(bin_max[j])
+
+
+_SIGN = np.uint64(1 << 63)
+
+
+def _keys(values: npt.NDArray[np.float64]) -> npt.NDArray[np.uint64]:
+    """Unsigned keys that sort as the floats do (NaN excluded): flip the sign bit of a
+    positive float, every bit of a negative one."""
+    u = np.ascontiguousarray(values, dtype=np.float64).view(np.uint64)
+    return np.where(u & _SIGN, ~u, u | _SIGN)
+
+
+def _floats(keys: npt.NDArray[np.uint64]) -> npt.NDArray[np.float64]:
+    """The floats of :func:`_keys`."""
+    u = np.where(keys & _SIGN, keys ^ _SIGN, ~keys)
+    return u.view(np.float64)
 
 
 def _lerp(a: float, b: float, t: float) -> float:

@@ -15,6 +15,7 @@ and position and reports each start and end (``on_event``: ``/bench/faults``).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -60,12 +61,15 @@ class Injector:
         self.codec = codec
         self.on_event = on_event
         self._states = [_State(inj) for inj in injections]
+        self.unapplied: list[str] = []  # after finish(): never started, or hit no frame
         self._by_message: dict[str, list[_State]] = {}
         for st in self._states:
             self._check(st.inj)
             if st.inj.kind == "signal_noise":
                 st.rng = np.random.default_rng(int(st.inj.params["seed"]))
             self._by_message.setdefault(st.inj.message, []).append(st)
+        for group in self._by_message.values():
+            _no_overlap([st.inj for st in group])
 
     def _check(self, inj: FaultInjection) -> None:
         prot = self.codec.protection(inj.message)
@@ -73,6 +77,18 @@ class Injector:
             raise InjectionError(f"{inj.where}.kind", f"{inj.message} carries no CRC")
         if inj.kind.startswith("counter_") and prot.counter_signal is None:
             raise InjectionError(f"{inj.where}.kind", f"{inj.message} has no alive counter")
+        if inj.kind == "counter_skip" and not inj.params["skip"] < prot.counter_modulus:
+            raise InjectionError(f"{inj.where}.skip", f"{inj.message}'s counter counts to "
+                                 f"{prot.counter_modulus - 1}: a jump of {inj.params['skip']} "
+                                 "is not one")
+        if inj.kind == "signal_invalid":
+            raw, value = self._invalid_raw(inj)
+            lo, hi = self._bounds(inj)
+            if lo <= value <= hi:
+                raise InjectionError(f"{inj.where}.signal", f"{inj.message}.{inj.signal} "
+                                     f"reserves no invalid value: raw {raw} is {value:g}, "
+                                     f"inside its range [{lo:g}, {hi:g}] (ICD 1.1 reserves "
+                                     "one on the 8-bit-or-wider value signals)")
         if inj.kind == "dlc":
             length = self.codec.db.get_message_by_name(inj.message).length
             if inj.params["dlc"] == length:
@@ -92,6 +108,15 @@ class Injector:
 
     def disturbs(self, message: str) -> bool:
         return message in self._by_message
+
+    def dropping(self, t_s: float) -> tuple[str, ...]:
+        """The messages a ``drop`` injection withholds at ``t_s``."""
+        return tuple(st.inj.message for st in self._states
+                     if st.inj.kind == "drop" and st.active(t_s))
+
+    def active(self, message: str, t_s: float) -> bool:
+        """Whether an injection disturbs ``message``'s frame at ``t_s``."""
+        return any(st.active(t_s) for st in self._by_message.get(message, ()))
 
     @property
     def injections(self) -> tuple[FaultInjection, ...]:
@@ -113,6 +138,15 @@ class Injector:
                     and t_s >= st.start_s + inj.duration_s - 1e-9):
                 st.ended = True
                 self._event(st.start_s + inj.duration_s, "end", st)
+
+    def finish(self, t_s: float) -> None:
+        """The run ended at ``t_s``: end what still runs, say what never started or hit."""
+        for st in self._states:
+            if st.start_s is not None and not st.ended:
+                st.ended = True
+                self._event(t_s, "end", st)
+        self.unapplied = [st.inj.label() for st in self._states
+                          if st.start_s is None or st.frames == 0]
 
     def _event(self, t_s: float, event: str, st: _State) -> None:
         if self.on_event is not None:
@@ -184,16 +218,41 @@ class Injector:
         lo, hi = self._bounds(st.inj)  # a disturbed sensor saturates like a real one
         return lo if value < lo else hi if value > hi else value
 
+    def _invalid_raw(self, inj: FaultInjection) -> tuple[int, float]:
+        """The reserved invalid raw value of the signal (all ones, or the most negative)
+        and what it reads as."""
+        assert inj.signal is not None
+        sig = self.codec.db.get_message_by_name(inj.message).get_signal_by_name(inj.signal)
+        raw = -(1 << (sig.length - 1)) if sig.is_signed else (1 << sig.length) - 1
+        return raw, raw * float(sig.scale) + float(sig.offset)
+
     def _invalid(self, st: _State, msg: can.Message, signals: Mapping[str, float]
                  ) -> tuple[can.Message, dict[str, float]]:
         name, signal = st.inj.message, st.inj.signal
         assert signal is not None
-        sig = self.codec.db.get_message_by_name(name).get_signal_by_name(signal)
-        raw = -(1 << (sig.length - 1)) if sig.is_signed else (1 << sig.length) - 1
+        raw, value = self._invalid_raw(st.inj)
         data = self.codec.with_raw(name, msg.data, signal, raw)
         out = dict(signals)
-        out[signal] = raw * float(sig.scale) + float(sig.offset)
+        out[signal] = value
         return _message(msg, data), out
+
+
+def _no_overlap(injections: Sequence[FaultInjection]) -> None:
+    """One injection at a time on a message: two at once would undo or mask each other
+    (a second CRC flip restores the CRC, a frozen counter re-encodes a forced value away)."""
+    if len(injections) < 2:
+        return
+    by_distance = [i for i in injections if i.at_m is not None]
+    if by_distance:
+        raise InjectionError(f"{by_distance[0].where}.at_m", f"{by_distance[0].message} has "
+                             f"{len(injections)} injections and this one starts at a distance: "
+                             "they could overlap; start them at times (at_s)")
+    spans = sorted(injections, key=lambda i: i.at_s or 0.0)
+    for a, b in itertools.pairwise(spans):
+        assert a.at_s is not None and b.at_s is not None
+        if b.at_s < a.at_s + a.duration_s - 1e-9:
+            raise InjectionError(f"{b.where}.at_s", f"overlaps {a.label()} on the same "
+                                 "message; one injection at a time per message")
 
 
 def _message(like: can.Message, data: bytes | bytearray) -> can.Message:

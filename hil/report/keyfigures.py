@@ -53,12 +53,21 @@ class KeyLine:
         return self.limit - self.value if self.op == "<=" else self.value - self.limit
 
     def text(self) -> str:
+        # enough digits that the value and the limit print in their true order
+        digits = self.digits
+        while digits < 12 and self.value != self.limit and \
+                f"{self.value:.{digits}g}" == f"{self.limit:.{digits}g}":
+            digits += 1
+
         def fmt(x: float) -> str:
-            s = f"{x:.{self.digits}g}"
-            return f"{s} {self.unit}" if self.unit else s
+            text = f"{x:.{digits}g}"
+            return f"{text} {self.unit}" if self.unit else text
 
         m = self.margin
-        tail = f"margin {fmt(m)}" if m >= 0 else f"over by {fmt(-m)}"
+        if m >= 0:
+            tail = f"margin {fmt(m)}"
+        else:
+            tail = f"{'over' if self.op == '<=' else 'short'} by {fmt(-m)}"
         return f"{self.label} {fmt(self.value)} {self.op} {fmt(self.limit)}, {tail}"
 
 
@@ -74,23 +83,41 @@ def _line(label: str, value: float | None, op: str, limit: float | None, unit: s
     return KeyLine(label, value * scale, op, limit * scale, unit)
 
 
+def _worst(*lines: KeyLine | None) -> KeyLine | None:
+    """The first line that fails its threshold, else the first one (the main figure)."""
+    present = [x for x in lines if x is not None]
+    failing = [x for x in present if x.margin < 0]
+    chosen = failing or present
+    return chosen[0] if chosen else None
+
+
 def _bench(f: Mapping[str, Any], th: Mapping[str, Any]) -> KeyLine | None:
-    if f.get("lateness_judged"):
-        lateness = f.get("lateness_us") or {}  # the frames' when paced
-        return _line("frame lateness p99", _num(lateness, "p99"), "<=",
-                     _num(th, "lateness_p99_max_us"), "us")
-    return _line("frames dropped", _num(f, "frames_dropped"), "<=",
-                 _num(th, "max_frames_dropped"))
+    lateness = _line("frame lateness p99", _num(f.get("lateness_us") or {}, "p99"), "<=",
+                     _num(th, "lateness_p99_max_us"), "us") if f.get("lateness_judged") else None
+    return _worst(lateness,
+                  _line("overruns", _num(f, "overruns"), "<=", _num(th, "max_overruns")),
+                  _line("frames dropped", _num(f, "frames_dropped"), "<=",
+                        _num(th, "max_frames_dropped")))
+
+
+E2E_KINDS = (("bad_crc", "bad CRCs"), ("repeated_counter", "repeated counters"),
+             ("skipped_counter", "skipped counters"), ("wrong_dlc", "wrong lengths"))
 
 
 def _e2e(f: Mapping[str, Any], th: Mapping[str, Any]) -> KeyLine | None:
-    keys = ("bad_crc", "repeated_counter", "skipped_counter", "wrong_dlc")
-    values = [_num(f, k) for k in keys]
-    limits = [_num(th, f"max_{k}") for k in keys]
-    if any(v is None for v in values) or any(v is None for v in limits):
+    lines = [_line(label, _num(f, key), "<=", _num(th, f"max_{key}"))
+             for key, label in E2E_KINDS]
+    present = [x for x in lines if x is not None]
+    if not present:
         return None
-    return KeyLine("frames with an E2E error", sum(v or 0.0 for v in values), "<=",
-                   sum(v or 0.0 for v in limits))
+    return min(present, key=lambda x: x.margin)  # the kind nearest (or past) its limit
+
+
+def _timing(f: Mapping[str, Any], th: Mapping[str, Any]) -> KeyLine | None:
+    return _worst(_line("periods in tolerance", _num(f, "in_tolerance_fraction"), ">=",
+                        _num(th, "min_in_tolerance_fraction"), "%", 100.0),
+                  _line("longest gap", _num(f, "max_gap_s"), "<=", _num(th, "max_gap_s"),
+                        "ms", 1e3))
 
 
 _KEYS: dict[str, Callable[[Mapping[str, Any], Mapping[str, Any]], KeyLine | None]] = {
@@ -113,9 +140,7 @@ _KEYS: dict[str, Callable[[Mapping[str, Any], Mapping[str, Any]], KeyLine | None
         "worst reaction", _num(f, "worst_reaction_s"), "<=", _num(th, "reaction_max_s"),
         "ms", 1e3),
     "e2e_integrity": _e2e,
-    "command_timing": lambda f, th: _line(
-        "periods in tolerance", _num(f, "in_tolerance_fraction"), ">=",
-        _num(th, "min_in_tolerance_fraction"), "%", 100.0),
+    "command_timing": _timing,
     "energy_audit": lambda f, th: _line("closure error", _num(f, "closure_error_pct"), "<=",
                                         _num(th, "closure_max_pct"), "%"),
     "bench_health": _bench,
