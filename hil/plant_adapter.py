@@ -34,9 +34,9 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 
 from hil.errors import ConfigError, PlantError
-from hil.scenario import Scenario
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # hil.scenario loads OpenSSL (hashlib): not for hil check's energy audit
+    from hil.scenario import Scenario
     from plant.realtime import PeriodStepper
 
 T = TypeVar("T")
