@@ -33,7 +33,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import cast
 
 import can
 import numpy as np
@@ -49,7 +49,7 @@ from hil.errors import ConfigError, PlantError
 from hil.frameport import FramePort, PortCounters
 from hil.hmi import HmiSignals, HmiState
 from hil.housekeeping import Housekeeper, Snapshot
-from hil.inject.apply import Injector
+from hil.inject.apply import injector_for
 from hil.inject.spec import FaultInjection
 from hil.pacers.base import PeriodStepper, PlantInputs, SpanStepper, Stepper, TickStepper
 from hil.pacers.lockstep import LockstepPacer
@@ -160,7 +160,7 @@ class Executive:
                                        self.dropouts, self.commands,
                                        time_mode=config.time_mode, time_scale=config.time_scale,
                                        hmi=hmi, hmi_state=config.hmi,
-                                       injector=self._injector(codec, config.faults),
+                                       injector=injector_for(config.faults, codec, sink),
                                        position_col=stepper.index.get("position_m"))
         self.housekeeper = Housekeeper(
             sink, gates, duration_s=config.duration_s,
@@ -177,17 +177,6 @@ class Executive:
         self._last_record: PeriodRecord | None = None
         self._period_suppressed: tuple[str, ...] = ()
         self.pacer = self._make_pacer()
-
-    def _injector(self, codec: Codec, faults: tuple[FaultInjection, ...]) -> Injector | None:
-        if not faults:
-            return None
-
-        def on_event(t_s: float, event: str, detail: dict[str, Any]) -> None:
-            self.sink.write_fault_event(t_s, event, detail)
-            self.sink.write_log(t_s, logging.WARNING, "hil.inject",
-                                f"fault {event}: {detail['label']}")
-
-        return Injector(faults, codec, on_event)
 
     # ------------------------------------------------------------------ time
     @property
@@ -231,17 +220,12 @@ class Executive:
         ``row``: the plant outputs the sensor frames carry (None: the latest period's).
         """
         running = self.recorder.running
-        if running:
-            # withheld on purpose (a drop-out, or a fault injection's drop): not a bench fault
-            t_s = self._sim_time_s()
-            injector = self.transmitter.injector
-            dropped: tuple[str, ...] = ()
-            if injector is not None:
-                self.transmitter.update_injections(t_s, self._row if row is None else row)
-                dropped = injector.dropping(t_s)
-            self._period_suppressed = tuple(dict.fromkeys(self.dropouts.active(t_s) + dropped))
-        return self.transmitter.prepare(run_state, self._sim_ms if running else self.idle_ms,
-                                        self._sim_ms, self._row if row is None else row, running)
+        prepared = self.transmitter.prepare(run_state, self._sim_ms if running else self.idle_ms,
+                                            self._sim_ms, self._row if row is None else row,
+                                            running)
+        if running:  # withheld on purpose (a drop-out, a fault's drop): not a bench fault
+            self._period_suppressed = self.transmitter.withheld(self._sim_time_s())
+        return prepared
 
     def reprepare(self, prepared: list[Prepared], row: np.ndarray) -> list[Prepared]:
         return self.transmitter.reprepare(prepared, row)
@@ -359,13 +343,7 @@ class Executive:
             gc.unfreeze()
             self._stop()
         wall_s = (self.clock_ns() - wall_start_ns) / 1e9
-        injector = self.transmitter.injector
-        if injector is not None:
-            injector.finish(self._sim_time_s())
-            for label in injector.unapplied:
-                what = f"fault injection disturbed no frame: {label}"
-                log.warning("%s", what)
-                self.warn(what)
+        self.transmitter.finish(self._sim_time_s(), self.warn)
         return RunEnd(
             seq=self.recorder.next_seq(), sim_time_s=self._sim_time_s(), wall_duration_s=wall_s,
             frames_rx=self.counters.frames_rx, frames_tx=self.counters.frames_tx,

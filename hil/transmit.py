@@ -12,6 +12,7 @@ again for the new row with the same counters (:meth:`Transmitter.reprepare`).
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -25,6 +26,8 @@ from hil.frameport import FramePort
 from hil.hmi import HmiSignals, HmiState
 from hil.inject.apply import Injector
 from hil.txschedule import ClockSignals, Schedule, SignalMapper
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +94,20 @@ class Transmitter:
         if self.injector is not None:
             position = float(row[self._position_col]) if self._position_col is not None else 0.0
             self.injector.update(t_s, position)
+
+    def withheld(self, t_s: float) -> tuple[str, ...]:
+        """The messages withheld on purpose at ``t_s``: drop-outs and fault drops."""
+        dropped = self.injector.dropping(t_s) if self.injector is not None else ()
+        return tuple(dict.fromkeys(self.dropouts.active(t_s) + dropped))
+
+    def finish(self, t_s: float, warn: Callable[[str], None]) -> None:
+        """The run ended at ``t_s``: end the injections, ``warn`` of any that hit nothing."""
+        if self.injector is None:
+            return
+        for label in self.injector.finish(t_s):
+            what = f"fault injection disturbed no frame: {label}"
+            log.warning("%s", what)
+            warn(what)
 
     def reprepare(self, prepared: list[Prepared], row: np.ndarray) -> list[Prepared]:
         """The same frames (same alive counters) for another plant output row."""

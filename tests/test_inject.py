@@ -244,9 +244,9 @@ def test_an_injection_running_at_the_end_is_ended_and_one_that_hit_nothing_is_na
                 "BENCH_Pedal": {"PedalTorque": 1.0, "Cadence": 60.0},
                 "BENCH_Battery": {"PackVoltage": 48.0, "PackCurrent": 1.0, "SOC": 80.0,
                                   "PackTemp": 25.0}}[name], t)
-    injector.finish(0.3)
+    unapplied = injector.finish(0.3)
     assert events == [(0.02, "start"), (0.07, "end"), (0.1, "start"), (0.3, "end")]
-    assert injector.unapplied == ["drop on BENCH_Battery at 0.02 s for 0.05 s",
+    assert unapplied == ["drop on BENCH_Battery at 0.02 s for 0.05 s",
                                   "crc on BENCH_Pedal at 100 m for 1 s"]
 
 

@@ -75,13 +75,8 @@ class Sample:
         # a slice at a time (64 kB: tens of microseconds, in the live bench's period path),
         # not the whole buffer
         n = min(len(self._buf), SPILL_VALUES)
-        head = np.frombuffer(self._buf, dtype=_F64)[:n]
-        nans = int(np.count_nonzero(np.isnan(head)))
-        self._nans += nans
-        if nans < n:
-            self._min = min(self._min, float(np.nanmin(head)))
-            self._max = max(self._max, float(np.nanmax(head)))
-        del head  # the buffer is resized below: no view may stay
+        self._nans, self._min, self._max = _merged(
+            (self._nans, self._min, self._max), np.frombuffer(self._buf, dtype=_F64)[:n])
         self._file.seek(0, 2)
         self._buf[:n].tofile(self._file)
         self._spilled += n
@@ -89,14 +84,8 @@ class Sample:
 
     def _totals(self) -> tuple[int, float, float]:
         """(NaNs, min, max) of every value: the spilled ones' and the buffer's."""
-        nans, lo, hi = self._nans, self._min, self._max
-        if self._buf:
-            values = np.frombuffer(self._buf, dtype=_F64)
-            n = int(np.count_nonzero(np.isnan(values)))
-            nans += n
-            if n < values.size:
-                lo, hi = min(lo, float(np.nanmin(values))), max(hi, float(np.nanmax(values)))
-        return nans, lo, hi
+        return _merged((self._nans, self._min, self._max),
+                       np.frombuffer(self._buf, dtype=_F64))
 
     def min(self) -> float | None:
         """The smallest value (what Python's ``min`` of the values gives), None when empty."""
@@ -223,6 +212,18 @@ def _floats(keys: npt.NDArray[np.uint64]) -> npt.NDArray[np.float64]:
     """The floats of :func:`_keys`."""
     u = np.where(keys & _SIGN, keys ^ _SIGN, ~keys)
     return u.view(np.float64)
+
+
+def _merged(stats: tuple[int, float, float], values: npt.NDArray[np.float64]
+            ) -> tuple[int, float, float]:
+    """(NaNs, min, max) of ``stats``' values and ``values`` together."""
+    nans, lo, hi = stats
+    if not values.size:
+        return stats
+    n = int(np.count_nonzero(np.isnan(values)))
+    if n < values.size:
+        lo, hi = min(lo, float(np.nanmin(values))), max(hi, float(np.nanmax(values)))
+    return nans + n, lo, hi
 
 
 def _lerp(a: float, b: float, t: float) -> float:

@@ -16,9 +16,10 @@ and position and reports each start and end (``on_event``: ``/bench/faults``).
 from __future__ import annotations
 
 import itertools
+import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 import numpy as np
@@ -26,6 +27,9 @@ import numpy as np
 from hil.codec import Codec
 from hil.dbcattrs import signal_bounds
 from hil.inject.spec import FaultInjection, InjectionError
+
+if TYPE_CHECKING:
+    from hil.recorder import RecordSink
 
 FrameOut = tuple[dict[str, float], can.Message]
 EventSink = Callable[[float, str, dict[str, Any]], None]
@@ -61,7 +65,6 @@ class Injector:
         self.codec = codec
         self.on_event = on_event
         self._states = [_State(inj) for inj in injections]
-        self.unapplied: list[str] = []  # after finish(): never started, or hit no frame
         self._by_message: dict[str, list[_State]] = {}
         for st in self._states:
             self._check(st.inj)
@@ -139,14 +142,14 @@ class Injector:
                 st.ended = True
                 self._event(st.start_s + inj.duration_s, "end", st)
 
-    def finish(self, t_s: float) -> None:
-        """The run ended at ``t_s``: end what still runs, say what never started or hit."""
+    def finish(self, t_s: float) -> list[str]:
+        """The run ended at ``t_s``: end what still runs; the labels of the injections that
+        never started or disturbed no frame."""
         for st in self._states:
             if st.start_s is not None and not st.ended:
                 st.ended = True
                 self._event(t_s, "end", st)
-        self.unapplied = [st.inj.label() for st in self._states
-                          if st.start_s is None or st.frames == 0]
+        return [st.inj.label() for st in self._states if st.start_s is None or st.frames == 0]
 
     def _event(self, t_s: float, event: str, st: _State) -> None:
         if self.on_event is not None:
@@ -235,6 +238,20 @@ class Injector:
         out = dict(signals)
         out[signal] = value
         return _message(msg, data), out
+
+
+def injector_for(faults: Sequence[FaultInjection], codec: Codec, sink: RecordSink
+                 ) -> Injector | None:
+    """The run's injector (None without faults), its starts and ends on ``/bench/faults``
+    and ``/log``."""
+    if not faults:
+        return None
+
+    def on_event(t_s: float, event: str, detail: dict[str, Any]) -> None:
+        sink.write_fault_event(t_s, event, detail)
+        sink.write_log(t_s, logging.WARNING, "hil.inject", f"fault {event}: {detail['label']}")
+
+    return Injector(faults, codec, on_event)
 
 
 def _no_overlap(injections: Sequence[FaultInjection]) -> None:
