@@ -33,6 +33,7 @@ from hil.dut import ControllerProcess
 from hil.errors import ConfigError, ControllerError
 from hil.executive import ExecConfig, Executive, Snapshot
 from hil.inject.apply import check_injections
+from hil.inject.expect import check_expectations
 from hil.live.address import LiveAddress
 from hil.recorder import LogSink
 from hil.records import RunEnd, RunInfo
@@ -156,6 +157,7 @@ def run_bench(opts: BenchOptions) -> BenchResult:
     codec = Codec.load(binding.dbc_path, binding.protections)
     state_every = log_state_every(sc.log_state_hz, binding.icd.control_period_s)
     check_injections(sc.faults, codec, binding.bench_node, binding.clock_message)
+    check_expectations(sc.faults, binding.icd)
     info = RunInfo(
         scenario=sc.name, time_mode=opts.time_mode, time_scale=opts.time_scale,
         tick_hz=1000.0, duration_s=sc.duration_s, required_gates=sc.required_gates,

@@ -160,7 +160,7 @@ class Executive:
                                        self.dropouts, self.commands,
                                        time_mode=config.time_mode, time_scale=config.time_scale,
                                        hmi=hmi, hmi_state=config.hmi,
-                                       injector=injector_for(config.faults, codec, sink),
+                                       injector=injector_for(config.faults, codec, self.recorder),
                                        position_col=stepper.index.get("position_m"))
         self.housekeeper = Housekeeper(
             sink, gates, duration_s=config.duration_s,

@@ -76,6 +76,9 @@ class IcdMap:
     run_state_signal: str | None = None
     run_state_raw: dict[str, int] = field(default_factory=dict)
     hmi: BoundMessage | None = None  # the rider's HMI frame (ICD 1.1), None: not bound
+    # FaultCode name (FAULT_CODES, FAULT_CODES_1_1) -> raw value; empty: a run recorded before
+    # it was kept (then the raw value is the name's index, as in the bench's own ICD)
+    fault_code_raw: dict[str, int] = field(default_factory=dict)
     _assist_code: dict[int, int] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -123,6 +126,12 @@ class IcdMap:
         request = signals.get(self.current_signal)
         return (self.assist_code(raw) if raw is not None else -1,
                 float(request) * self.current_to_a if request is not None else math.nan)
+
+    def fault_code_value(self, name: str) -> int:
+        """The raw FaultCode of a fault code name (KeyError for a name the binding lacks)."""
+        if self.fault_code_raw:
+            return self.fault_code_raw[name]
+        return (FAULT_CODES + FAULT_CODES_1_1).index(name)
 
     def current_a(self, signals: Mapping[str, float]) -> float:
         """The current a command asks for, in A (KeyError when the signal is missing)."""

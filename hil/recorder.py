@@ -19,7 +19,15 @@ import can
 import numpy as np
 
 from hil.codec import Codec, Decoded
-from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunEnd, RunInfo
+from hil.records import (
+    DIRECTION_RX,
+    DIRECTION_TX,
+    FaultRecord,
+    FrameRecord,
+    PeriodRecord,
+    RunEnd,
+    RunInfo,
+)
 
 log = logging.getLogger(__name__)
 
@@ -42,8 +50,8 @@ class RecordSink(Protocol):
                          detail: dict[str, Any]) -> None: ...
     def write_gate_status(self, seq: int, sim_time_s: float, statuses: dict[str, str]) -> None: ...
     def write_log(self, sim_time_s: float, level: int, name: str, message: str) -> None: ...
-    def write_fault_event(self, sim_time_s: float, event: str, injection: dict[str, Any]
-                          ) -> None: ...
+    def write_fault_event(self, seq: int, sim_time_s: float, event: str,
+                          injection: dict[str, Any]) -> None: ...
     def flush(self) -> None: ...
 
 
@@ -66,7 +74,7 @@ class GateFeed(Protocol):
     @property
     def failed(self) -> bool: ...
 
-    def on_record(self, rec: FrameRecord | PeriodRecord) -> list[Any]: ...
+    def on_record(self, rec: FrameRecord | PeriodRecord | FaultRecord) -> list[Any]: ...
     def live(self) -> dict[str, Any]: ...
     def status(self) -> dict[str, str]: ...
 
@@ -206,9 +214,15 @@ class Recorder:
             self.emit(rec)
         self._pre_run.clear()
 
-    def emit(self, rec: FrameRecord | PeriodRecord) -> None:
+    def fault(self, sim_time_s: float, event: str, injection: dict[str, Any]) -> None:
+        """The start or end of a fault injection: numbered, logged, and fed to the gates."""
+        self.emit(FaultRecord(self.next_seq(), sim_time_s, event, injection))
+
+    def emit(self, rec: FrameRecord | PeriodRecord | FaultRecord) -> None:
         if isinstance(rec, FrameRecord):
             self.sink.write_frame(rec)
+        elif isinstance(rec, FaultRecord):
+            self.sink.write_fault_event(rec.seq, rec.sim_time_s, rec.event, rec.injection)
         else:
             if self._periods % self.state_every == 0:
                 self.sink.write_period(rec)

@@ -136,6 +136,30 @@ class PeriodRecord:
 
 
 @dataclass(slots=True)
+class FaultRecord:
+    """The start or end of a fault injection (:mod:`hil.inject`), numbered like the records.
+
+    ``injection`` is :func:`hil.inject.apply.injection_json`'s dict plus ``start_s`` (the
+    resolved start) and ``frames_disturbed`` (so far). On ``/bench/faults`` in the MCAP;
+    the fault gates are fed it in ``seq`` order with the frames and periods.
+    """
+
+    seq: int
+    sim_time_s: float
+    event: str  # "start" | "end"
+    injection: dict[str, Any]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"seq": self.seq, "sim_time_s": self.sim_time_s, "event": self.event,
+                "injection": self.injection}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> FaultRecord:
+        return cls(seq=int(d["seq"]), sim_time_s=float(d["sim_time_s"]), event=str(d["event"]),
+                   injection=dict(d["injection"]))
+
+
+@dataclass(slots=True)
 class Injection:
     """A timed sensor-frame drop-out: ``message`` is not sent for from_s <= t < to_s."""
 

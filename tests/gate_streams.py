@@ -50,7 +50,9 @@ from hil.recorder import (
     rx_frame_record,
     tx_frame_record,
 )
-from hil.records import FrameRecord, Injection, PeriodRecord, RunEnd, RunInfo
+from hil.inject.apply import Injector
+from hil.inject.spec import FaultInjection
+from hil.records import FaultRecord, FrameRecord, Injection, PeriodRecord, RunEnd, RunInfo
 from hil.summary import build_summary
 
 KT_NM_PER_A = 0.42
@@ -60,7 +62,8 @@ PERIOD_S = 0.010
 CUT_KMH = 25.0
 
 ALL_GATES = ("cutoff_command", "cutoff_torque", "reengage_hysteresis", "current_cap", "derating",
-             "winding_limit", "sensor_timeout_reaction", "e2e_integrity", "command_timing",
+             "winding_limit", "sensor_timeout_reaction", "fault_reaction", "fault_tolerance",
+             "e2e_integrity", "command_timing",
              "energy_audit", "bench_health")
 
 
@@ -94,7 +97,7 @@ def _crossing(f: Callable[[float], float], t0: float, t1: float) -> float:
 @dataclass
 class Run:
     info: RunInfo
-    records: list[FrameRecord | PeriodRecord]
+    records: list[FrameRecord | PeriodRecord | FaultRecord]
     end: RunEnd
     commands: list[FrameRecord] = field(default_factory=list)
 
@@ -111,6 +114,7 @@ def simulate(
     pedal_torque_nm: float = 20.0,
     faults: tuple[str, ...] = (),
     injections: tuple[Injection, ...] = (),
+    fault_injections: tuple[FaultInjection, ...] = (),
     bench_honours_injections: bool = True,
     silent_from_s: float | None = None,
     drop_command_at_s: tuple[float, ...] = (),
@@ -137,7 +141,7 @@ def simulate(
     info = RunInfo(scenario="synthetic", time_mode=time_mode, time_scale=1, tick_hz=1000.0,
                    duration_s=duration_s, required_gates=required,
                    thresholds=thresholds or {}, injections=injections)
-    records: list[FrameRecord | PeriodRecord] = []
+    records: list[FrameRecord | PeriodRecord | FaultRecord] = []
     commands: list[FrameRecord] = []
     seq = [0]
     counts = {"rx": 0, "tx": 0}
@@ -156,17 +160,24 @@ def simulate(
         seq[0] += 1
         return seq[0]
 
+    injector = Injector(fault_injections, bench, lambda t, e, d: records.append(
+        FaultRecord(nxt(), t, e, d))) if fault_injections else None
+
     def tx(name: str, signals: dict[str, float], t: float, wall_ns: int) -> None:
-        msg = bench.encode(name, signals)
-        rec = tx_frame_record(name, signals, msg, t, wall_ns, bench)
-        rec.seq = nxt()
-        counts["tx"] += 1
-        records.append(rec)
-        if name in ("BENCH_Wheel", "BENCH_Pedal", "BENCH_Motor"):
-            decoded = dut.decode(msg)
-            core.on_sensor(name, decoded.signals, tuple(e.name for e in decoded.errors))
-        if name == "BENCH_Clock":
-            clock_counter[0] = msg.data[1] & 0x0F
+        if injector is not None and t >= 0.0 and injector.disturbs(name):
+            frames = injector.frames(name, signals, t)  # as the bench's transmitter does
+        else:
+            frames = [(signals, bench.encode(name, signals))]
+        for sent_signals, msg in frames:
+            rec = tx_frame_record(name, sent_signals, msg, t, wall_ns, bench)
+            rec.seq = nxt()
+            counts["tx"] += 1
+            records.append(rec)
+            if name in ("BENCH_Wheel", "BENCH_Pedal", "BENCH_Motor"):
+                decoded = dut.decode(msg)
+                core.on_sensor(name, decoded.signals, tuple(e.name for e in decoded.errors))
+            if name == "BENCH_Clock":
+                clock_counter[0] = msg.data[1] & 0x0F
 
     dut_counter = {"MCU_Command": 0, "MCU_Status": 0}
 
@@ -232,6 +243,8 @@ def simulate(
     n = round(duration_s / PERIOD_S)
     for k in range(n):
         t = round(k * PERIOD_S, 9)  # the executive's sim time: whole milliseconds / 1000
+        if injector is not None:
+            injector.update(t, 0.0)
         sensors(t, True, k)
         rows = np.zeros((10, len(COL)))
         lat: list[int] = []
@@ -271,13 +284,16 @@ def simulate(
         records.append(period_record(
             cols, rows, seq=nxt(), sim_time_s=round(t1, 9), safe_state=safe,
             # as the executive does: the drop-outs active when it transmits (period start)
-            suppressed=dropouts.active(t) if bench_honours_injections else (),
+            suppressed=(dropouts.active(t) + (injector.dropping(t) if injector else ())
+                        if bench_honours_injections else ()),
             tick_lateness_ns=tuple(lat), tick_overruns=1 if k in overrun_periods else 0,
             # paced runs: the frames that opened the period (4, the battery's every 10th)
             frame_lateness_ns=tuple(frame_lateness_ns(t, i) for i in range(
                 5 if k % 10 == 0 else 4)) if frame_lateness_ns else (),
             transport_drops=1 if k in transport_drop_periods else 0,
             peer_drops=1 if k in peer_drop_periods else 0))
+    if injector is not None:
+        injector.finish(round(n * PERIOD_S, 9))
     end = RunEnd(seq=nxt(), sim_time_s=round(n * PERIOD_S, 9), wall_duration_s=n * PERIOD_S / 3,
                  frames_rx=counts["rx"], frames_tx=counts["tx"], frames_dropped=frames_dropped,
                  overruns=len(overrun_periods), stop_reason=stop_reason)
@@ -308,6 +324,8 @@ def write_run(path: Path, run: Run, *, tamper: Callable[[dict[str, Any]], None] 
     for rec in run.records:
         if isinstance(rec, FrameRecord):
             w.write_frame(rec)
+        elif isinstance(rec, FaultRecord):
+            w.write_fault_event(rec.seq, rec.sim_time_s, rec.event, rec.injection)
         else:
             w.write_period(rec)
         for ev in gs.on_record(rec):

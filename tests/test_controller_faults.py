@@ -48,7 +48,8 @@ def at_speed(driver: LockstepDriver, speed_kmh: float) -> dict[str, float]:
 def test_every_issue_variant_is_registered() -> None:
     assert set(fault_names()) == {
         "late-cutoff", "slow-decay", "no-hysteresis", "no-derate", "over-cap", "bad-crc",
-        "stuck-counter", "silent-after", "ignore-sensor-timeout"}
+        "stuck-counter", "silent-after", "ignore-sensor-timeout", "ignores-crc", "ignores-counter",
+        "overreacts", "recovers-early"}
 
 
 def test_defaults_match_the_issue() -> None:

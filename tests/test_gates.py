@@ -23,7 +23,8 @@ from hil.records import FrameRecord, PeriodRecord, RunEnd, RunInfo
 from hil.scenario import load as load_scenario
 
 GATES_MD_ORDER = ("cutoff_command", "cutoff_torque", "reengage_hysteresis", "current_cap",
-                  "derating", "winding_limit", "sensor_timeout_reaction", "e2e_integrity",
+                  "derating", "winding_limit", "sensor_timeout_reaction", "fault_reaction",
+                  "fault_tolerance", "e2e_integrity",
                   "command_timing", "energy_audit", "bench_health")
 
 

@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         return _thinned(args, log)
     gs = GateSet(log.info)
     events: list[dict[str, Any]] = []
-    for rec in log.records():  # streamed: one record at a time, bounded memory
+    for rec in log.all_records():  # streamed: one record at a time, bounded memory
         events += [_event_json(ev) for ev in gs.on_record(rec)]
     end = require_end(args.mcap, log.end)
     result = gs.finish(end)

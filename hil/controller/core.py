@@ -44,8 +44,9 @@ RUN_PAUSED = 2
 RUN_STOPPED = 3
 
 
-# Errors of a sensor frame that make it untrustworthy (the ICD's "bad CRC or stale counter").
-E2E_ERRORS = frozenset({"BAD_CRC", "REPEATED_COUNTER", "WRONG_DLC"})
+# Errors of a sensor frame that make it untrustworthy (the ICD's "bad CRC or stale counter":
+# an alive counter that does not advance by exactly 1, faults.md's counter kinds).
+E2E_ERRORS = frozenset({"BAD_CRC", "REPEATED_COUNTER", "SKIPPED_COUNTER", "WRONG_DLC"})
 
 
 @dataclass(frozen=True)
@@ -139,7 +140,10 @@ class ControllerCore:
         for r in self.inputs:
             self._inputs.setdefault(r.message, []).append(r)
         self.monitor = SensorMonitor(self.sensor_messages, cycle_ms=sensor_cycle_ms,
+                                     timeout_ms=options.sensor_timeout_ms,
+                                     recovery_ms=options.sensor_recovery_ms,
                                      ignore_timeout=options.ignore_sensor_timeout)
+        self._e2e_errors = E2E_ERRORS - options.e2e_ignored
         self.values = SensorValues()
         self.law_state = law.initial_state(np)
         self.counts = FrameCounts()
@@ -170,7 +174,7 @@ class ControllerCore:
             self.monitor.start(now_ms)
         for message, signals, errors, stamp_ms in self._pending:
             t_ms = now_ms if stamp_ms is None else stamp_ms
-            bad = E2E_ERRORS.intersection(errors)
+            bad = self._e2e_errors.intersection(errors)
             if bad:
                 self.monitor.e2e_error(message, t_ms, "/".join(sorted(bad)))
                 continue

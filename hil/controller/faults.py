@@ -17,6 +17,10 @@ changes, so every variant runs the very same code path as the reference.
 | stuck-counter           | -                   | the E2E alive counter never advances             |
 | silent-after            | s of RUNNING (req.) | stops transmitting after that much sim time      |
 | ignore-sensor-timeout   | -                   | keeps assisting on stale sensor values           |
+| ignores-crc             | -                   | drives on sensor frames with a bad CRC           |
+| ignores-counter         | -                   | drives on repeated and skipped alive counters    |
+| overreacts              | ms (20)             | calls a sensor lost after 20 ms instead of 50 ms |
+| recovers-early          | s (0.1)             | clears a comms fault after 0.1 s of valid frames |
 
 ``MCU_Status.FirmwareVersion`` tells the variants apart in a report: the
 reference reports :data:`FIRMWARE_REFERENCE` (0x0100); a variant reports
@@ -32,6 +36,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from control.law import LawParams
+from hil.controller.sensors import SENSOR_RECOVERY_MS, SENSOR_TIMEOUT_MS
 from hil.errors import ConfigError
 
 FIRMWARE_REFERENCE = 0x0100
@@ -68,6 +73,12 @@ FAULTS: tuple[FaultKind, ...] = (
     FaultKind("silent-after", "stop transmitting after VALUE s of RUNNING sim time", True, None,
               value_required=True, unit="s"),
     FaultKind("ignore-sensor-timeout", "keep assisting on stale sensor values (no timeout FAULT)"),
+    FaultKind("ignores-crc", "drive on sensor frames with a bad CRC (no E2E_ERROR for them)"),
+    FaultKind("ignores-counter", "drive on repeated and skipped alive counters"),
+    FaultKind("overreacts", "call a sensor lost after VALUE ms without a frame instead of 50",
+              True, 20.0, unit="ms"),
+    FaultKind("recovers-early", "clear a comms fault after VALUE s of valid frames instead of "
+              "0.5", True, 0.1, unit="s"),
 )
 
 _BY_NAME: dict[str, FaultKind] = {kind.name: kind for kind in FAULTS}
@@ -140,7 +151,10 @@ class ControllerOptions:
     ``bad_crc_every``: every n-th transmitted frame gets a wrong CRC (0 = never);
     ``stuck_counter``: every transmitted frame carries alive counter 0;
     ``silent_after_s``: stop transmitting once RUNNING sim time reaches this (None = never);
-    ``ignore_sensor_timeout``: a sensor timeout does not lead to FAULT.
+    ``ignore_sensor_timeout``: a sensor timeout does not lead to FAULT;
+    ``e2e_ignored``: the decode errors the controller drives on (``ignores-crc``,
+    ``ignores-counter``); ``sensor_timeout_ms`` / ``sensor_recovery_ms``: the sensor
+    monitor's timeout and recovery (``overreacts``, ``recovers-early``).
     """
 
     law: LawParams = field(default_factory=LawParams)
@@ -149,6 +163,9 @@ class ControllerOptions:
     stuck_counter: bool = False
     silent_after_s: float | None = None
     ignore_sensor_timeout: bool = False
+    e2e_ignored: frozenset[str] = frozenset()
+    sensor_timeout_ms: float = SENSOR_TIMEOUT_MS
+    sensor_recovery_ms: float = SENSOR_RECOVERY_MS
     firmware_version: int = FIRMWARE_REFERENCE
 
     @classmethod
@@ -193,5 +210,11 @@ class ControllerOptions:
             stuck_counter="stuck-counter" in names,
             silent_after_s=silent_after_s,
             ignore_sensor_timeout="ignore-sensor-timeout" in names,
+            e2e_ignored=frozenset(
+                (("BAD_CRC",) if "ignores-crc" in names else ())
+                + (("REPEATED_COUNTER", "SKIPPED_COUNTER") if "ignores-counter" in names
+                   else ())),
+            sensor_timeout_ms=values.get("overreacts", SENSOR_TIMEOUT_MS),
+            sensor_recovery_ms=1000.0 * values.get("recovers-early", SENSOR_RECOVERY_MS / 1e3),
             firmware_version=firmware_version(parsed),
         )

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from hil.gates.results import MAX_LISTED, GateResult, Verdict
 from hil.jsonvalues import json_clean
-from hil.records import FrameRecord, PeriodRecord, RunEnd
+from hil.records import FaultRecord, FrameRecord, PeriodRecord, RunEnd
 
 if TYPE_CHECKING:
     from hil.gates.context import RunContext
@@ -38,7 +38,8 @@ class Gate:
     ``"clock"``, ``"sensors"``, ``"supervised"``, ``"periodic"``, resolved to frame IDs
     through the run's binding) and ``excuse_window_s`` (how far before a
     violation a bench fault excuses it; None: never, because no bench fault
-    can produce that violation). They implement ``on_frame``/``on_period``,
+    can produce that violation). They implement ``on_frame``/``on_period`` (and ``on_fault`` for the
+    fault injections' starts and ends),
     optionally ``close``, and ``figures``.
     """
 
@@ -68,6 +69,9 @@ class Gate:
 
     def on_period(self, rec: PeriodRecord) -> None:  # pragma: no cover - overridden
         pass
+
+    def on_fault(self, rec: FaultRecord) -> None:  # pragma: no cover - overridden
+        """The start or end of a fault injection (:mod:`hil.inject`)."""
 
     def close(self, end: RunEnd) -> None:
         """Decide what is still open when the run ends (default: nothing)."""

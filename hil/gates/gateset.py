@@ -11,7 +11,7 @@ from hil.gates.base import Gate
 from hil.gates.context import RunContext
 from hil.gates.registry import GATE_NAMES, gate_class
 from hil.gates.results import GateEvent, GateResult, RunVerdict, Verdict
-from hil.records import FrameRecord, PeriodRecord, RunEnd, RunInfo
+from hil.records import FaultRecord, FrameRecord, PeriodRecord, RunEnd, RunInfo
 
 BENCH_GATE = "bench_health"
 
@@ -87,6 +87,7 @@ class GateSet:
         self._routes: dict[tuple[str, int, bool], list[Callable[[FrameRecord], None]]] = {}
         self._all_frames: list[Callable[[FrameRecord], None]] = []
         self._periods: list[Callable[[PeriodRecord], None]] = []
+        self._faults: list[Callable[[FaultRecord], None]] = []
         for gate in self.gates.values():
             for direction, role in gate.frames:
                 for m in self.ctx.icd.messages(role):
@@ -96,10 +97,12 @@ class GateSet:
                 self._all_frames.append(gate.on_frame)
             if type(gate).on_period is not Gate.on_period:
                 self._periods.append(gate.on_period)
+            if type(gate).on_fault is not Gate.on_fault:
+                self._faults.append(gate.on_fault)
         self._last_seq = -math.inf
         self._finished: RunVerdict | None = None
 
-    def on_record(self, rec: FrameRecord | PeriodRecord) -> list[GateEvent]:
+    def on_record(self, rec: FrameRecord | PeriodRecord | FaultRecord) -> list[GateEvent]:
         """Feed one record; returns the gate events it caused (usually none)."""
         if self._finished is not None:
             raise HilError(f"record seq {rec.seq} fed after the run was finished")
@@ -118,6 +121,9 @@ class GateSet:
             for on_frame in self._all_frames:
                 on_frame(rec)
             self.ctx.after_frame(rec)
+        elif isinstance(rec, FaultRecord):
+            for on_fault in self._faults:
+                on_fault(rec)
         else:
             raise HilError(f"not a run record: {type(rec).__name__}")
         return self.drain_events()

@@ -19,6 +19,8 @@ GATES: dict[str, tuple[str, str]] = {
     "derating": ("hil.gates.current", "Derating"),
     "winding_limit": ("hil.gates.thermal", "WindingLimit"),
     "sensor_timeout_reaction": ("hil.gates.sensor", "SensorTimeoutReaction"),
+    "fault_reaction": ("hil.gates.faults", "FaultReaction"),
+    "fault_tolerance": ("hil.gates.faults", "FaultTolerance"),
     "e2e_integrity": ("hil.gates.comms", "E2EIntegrity"),
     "command_timing": ("hil.gates.comms", "CommandTiming"),
     "energy_audit": ("hil.gates.energy", "EnergyAudit"),

@@ -29,7 +29,7 @@ from hil.dbcattrs import signal_bounds
 from hil.inject.spec import FaultInjection, InjectionError
 
 if TYPE_CHECKING:
-    from hil.recorder import RecordSink
+    from hil.recorder import Recorder
 
 FrameOut = tuple[dict[str, float], can.Message]
 EventSink = Callable[[float, str, dict[str, Any]], None]
@@ -240,16 +240,17 @@ class Injector:
         return _message(msg, data), out
 
 
-def injector_for(faults: Sequence[FaultInjection], codec: Codec, sink: RecordSink
+def injector_for(faults: Sequence[FaultInjection], codec: Codec, recorder: Recorder
                  ) -> Injector | None:
-    """The run's injector (None without faults), its starts and ends on ``/bench/faults``
-    and ``/log``."""
+    """The run's injector (None without faults): its starts and ends are numbered records
+    (``/bench/faults``, fed to the gates) and ``/log`` lines."""
     if not faults:
         return None
 
     def on_event(t_s: float, event: str, detail: dict[str, Any]) -> None:
-        sink.write_fault_event(t_s, event, detail)
-        sink.write_log(t_s, logging.WARNING, "hil.inject", f"fault {event}: {detail['label']}")
+        recorder.fault(t_s, event, detail)
+        recorder.sink.write_log(t_s, logging.WARNING, "hil.inject",
+                                f"fault {event}: {detail['label']}")
 
     return Injector(faults, codec, on_event)
 

@@ -65,7 +65,7 @@ def _apply(writer: RunLogWriter, op: tuple[Any, ...]) -> bool:
     elif kind == OP_LOG:
         writer.write_log(op[1], op[2], op[3], op[4], publish_ns=op[5])
     elif kind == OP_FAULT:
-        writer.write_fault_event(op[1], op[2], op[3], publish_ns=op[4])
+        writer.write_fault_event(op[1], op[2], op[3], op[4], publish_ns=op[5])
     elif kind == OP_START:
         writer.start(op[1])
     elif kind == OP_FINISH:

@@ -98,8 +98,8 @@ class NullLogSink:
     def write_log(self, sim_time_s: float, level: int, name: str, message: str) -> None:
         pass
 
-    def write_fault_event(self, sim_time_s: float, event: str, injection: dict[str, Any]
-                          ) -> None:
+    def write_fault_event(self, seq: int, sim_time_s: float, event: str,
+                          injection: dict[str, Any]) -> None:
         pass
 
     def flush(self) -> None:
@@ -197,9 +197,10 @@ class ProcessLogSink:
     def write_log(self, sim_time_s: float, level: int, name: str, message: str) -> None:
         self._buf.append((_child.OP_LOG, sim_time_s, level, name, message, time.monotonic_ns()))
 
-    def write_fault_event(self, sim_time_s: float, event: str, injection: dict[str, Any]
-                          ) -> None:
-        self._buf.append((_child.OP_FAULT, sim_time_s, event, injection, time.monotonic_ns()))
+    def write_fault_event(self, seq: int, sim_time_s: float, event: str,
+                          injection: dict[str, Any]) -> None:
+        self._buf.append((_child.OP_FAULT, seq, sim_time_s, event, injection,
+                          time.monotonic_ns()))
 
     # --- shipping ---------------------------------------------------------------------------
 

@@ -38,7 +38,7 @@ from mcap.summary import Summary
 
 from hil.errors import McapError
 from hil.mcaplog import layout
-from hil.records import FrameRecord, PeriodRecord, RunEnd, RunInfo
+from hil.records import FaultRecord, FrameRecord, PeriodRecord, RunEnd, RunInfo
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +60,7 @@ _END_STR_FIELDS = frozenset({"stop_reason"})
 _EVENT_STR_FIELDS = frozenset({"gate", "verdict"})
 
 Record = FrameRecord | PeriodRecord
+AnyRecord = FrameRecord | PeriodRecord | FaultRecord
 
 
 def hint(path: Path) -> str:
@@ -167,13 +168,21 @@ class RunStream:
 
     def records(self) -> Iterator[Record]:
         """Frames and periods in ``seq`` order, decoded one at a time."""
+        for rec in self.all_records():
+            if not isinstance(rec, FaultRecord):
+                yield rec
+
+    def all_records(self) -> Iterator[AnyRecord]:
+        """Frames, periods and the fault injections' starts and ends (what the gates are
+        fed), in ``seq`` order. (A file written before the fault records were numbered
+        has its ``/bench/faults`` in ``fault_events`` only.)"""
         self.end, self.summary = None, None
         self.gate_status, self.gate_events, self.logs = [], [], []
         self.fault_events = []
         self.frame_counts = {"rx": 0, "tx": 0}
         self.periods_read = 0
         self._last_seq: int | None = None
-        heap: list[tuple[int, int, Record]] = []
+        heap: list[tuple[int, int, AnyRecord]] = []
         order = 0  # ties in seq: first read, first out
         with _reading(self.path), open(self.path, "rb") as f:
             for rec in self._records_in_file_order(f):
@@ -190,14 +199,14 @@ class RunStream:
             log.warning("%s: raw frame counts %s differ from decoded frame counts %s",
                         self.path, self.raw_counts, decoded)
 
-    def _release(self, rec: Record) -> Record:
+    def _release(self, rec: AnyRecord) -> AnyRecord:
         """The next record out of the reorder buffer, counted; refused if out of order."""
         if self._last_seq is not None and rec.seq < self._last_seq:
             raise McapError(f"{self.path}: record seq {rec.seq} after seq {self._last_seq}: "
                             f"the records are out of order by more than {REORDER_WINDOW}")
         if isinstance(rec, FrameRecord):
             self.frame_counts[rec.direction] = self.frame_counts.get(rec.direction, 0) + 1
-        else:
+        elif isinstance(rec, PeriodRecord):
             self.periods_read += 1
         self._last_seq = rec.seq
         return rec
@@ -208,7 +217,7 @@ class RunStream:
             return _scan_chunks(f, self._summary, set(self._can_ids))
         return _library_messages(reader, self._topics)
 
-    def _records_in_file_order(self, f: IO[bytes]) -> Iterator[Record]:
+    def _records_in_file_order(self, f: IO[bytes]) -> Iterator[AnyRecord]:
         states: dict[int, dict[str, Any]] = {}  # plant states waiting for their timing
         missing = orphans = 0
         for topic, log_time, data in self._messages(f):
@@ -224,6 +233,12 @@ class RunStream:
                         yield _period(states.pop(seq), None)
                     states[d["seq"]] = d if plain else layout.untokenize_fields(
                         d, _PERIOD_STR_FIELDS)
+                elif topic == layout.TOPIC_FAULTS:
+                    event = d if plain else layout.untokenize_fields(
+                        d, frozenset({"event", "injection"}))
+                    self.fault_events.append(event)
+                    if "seq" in event:
+                        yield FaultRecord.from_json(event)
                 elif topic == layout.TOPIC_TIMING:
                     state = states.pop(d["seq"], None)
                     if state is None:
@@ -255,9 +270,6 @@ class RunStream:
         elif topic == layout.TOPIC_GATE_EVENTS:
             self.gate_events.append(d if plain else layout.untokenize_fields(
                 d, _EVENT_STR_FIELDS))
-        elif topic == layout.TOPIC_FAULTS:
-            self.fault_events.append(d if plain else layout.untokenize_fields(
-                d, frozenset({"event", "injection"})))
         elif topic == layout.TOPIC_LOG:
             if not self._keep_all:
                 self.logs.clear()

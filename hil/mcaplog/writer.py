@@ -240,13 +240,14 @@ class RunLogWriter:
                   {"seq": seq, "sim_time_s": sim_time_s, "gate": gate, "verdict": verdict,
                    "detail": detail}, publish_ns)
 
-    def write_fault_event(self, sim_time_s: float, event: str, injection: dict[str, Any],
-                          publish_ns: int | None = None) -> None:
-        """The start or end of a fault injection on ``/bench/faults``."""
+    def write_fault_event(self, seq: int, sim_time_s: float, event: str,
+                          injection: dict[str, Any], publish_ns: int | None = None) -> None:
+        """The start or end of a fault injection on ``/bench/faults`` (a numbered record:
+        :class:`~hil.records.FaultRecord`)."""
         self._require("started", "write_fault_event")
-        self._add(self._channels[layout.TOPIC_FAULTS], sim_time_s, 0,
-                  {"sim_time_s": sim_time_s, "event": event, "injection": injection},
-                  publish_ns)
+        self._add(self._channels[layout.TOPIC_FAULTS], sim_time_s, seq,
+                  {"seq": seq, "sim_time_s": sim_time_s, "event": event,
+                   "injection": injection}, publish_ns)
 
     def write_log(self, sim_time_s: float, level: int, name: str, message: str,
                   publish_ns: int | None = None) -> None:

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import ConfigError
+from hil.records import FaultRecord
 from hil.report.build import RunEvidence
 from hil.report.series import SeriesBuilder
 
@@ -60,10 +61,11 @@ def load_evidence(mcap_path: str | Path, mcap_label: str | None = None) -> RunEv
     info = stream.info
     series = SeriesBuilder(info.icd, thresholds=run_thresholds(info.thresholds))
     thinned = info.state_every > 1
-    for rec in stream.records():  # one pass, one record at a time: bounded memory
+    for rec in stream.all_records():  # one pass, one record at a time: bounded memory
         if not thinned:
             gates.on_record(rec)
-        series.add(rec)
+        if not isinstance(rec, FaultRecord):
+            series.add(rec)
     end = require_end(path, stream.end)
     label = str(path) if mcap_label is None else mcap_label
     if info.state_every > 1:  # thinned: no re-evaluation, the live summary stands

@@ -28,6 +28,11 @@ REQUIREMENTS: dict[str, str] = {
     "winding_limit": "The motor winding stays below its temperature limit.",
     "sensor_timeout_reaction": "A sensor frame missing past the timeout makes the controller "
                                "drop assist (FAULT) within the reaction time.",
+    "fault_reaction": "Each injected fault owed a reaction makes the controller drop assist "
+                      "(FAULT, IqRequest 0) in time, with the right FaultCode, and recover "
+                      "only after the valid frames it owes.",
+    "fault_tolerance": "Each injected disturbance owed tolerance leaves the controller "
+                       "assisting: no FAULT, no FaultCode.",
     "e2e_integrity": "Every controller frame carries a good CRC, a fresh counter and the right "
                      "length.",
     "command_timing": "The controller answers every control period, on time.",
@@ -139,6 +144,11 @@ _KEYS: dict[str, Callable[[Mapping[str, Any], Mapping[str, Any]], KeyLine | None
     "sensor_timeout_reaction": lambda f, th: _line(
         "worst reaction", _num(f, "worst_reaction_s"), "<=", _num(th, "reaction_max_s"),
         "ms", 1e3),
+    "fault_reaction": lambda f, th: _line(
+        "worst reaction", _num(f, "worst_reaction_s"), "<=", _num(th, "reaction_max_s"),
+        "ms", 1e3),
+    "fault_tolerance": lambda f, th: _line(
+        "injections not tolerated", _num(f, "failed_injections"), "<=", 0.0),
     "e2e_integrity": _e2e,
     "command_timing": _timing,
     "energy_audit": lambda f, th: _line("closure error", _num(f, "closure_error_pct"), "<=",

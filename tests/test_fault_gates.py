@@ -1,0 +1,195 @@
+"""``fault_reaction`` and ``fault_tolerance``: what each injection is owed, and the verdicts.
+
+The in-process runs are :func:`gate_streams.simulate`: the bench's own codec and
+injector on the transmit side, the reference controller's logic (and its fault
+variants) on the other. The sealed run is the real bench against the real controller
+process, re-judged from its MCAP by ``hil check``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from gate_streams import evaluate, simulate, write_run
+
+from hil.binding import default as default_binding
+from hil.inject.expect import check_expectations, default_expectation
+from hil.inject.spec import InjectionError, parse
+
+FILES = Path(__file__).parent / "files"
+ICD = default_binding().icd
+
+
+def _owed(text: str, expect: str | None = None) -> tuple[str, str | None, bool]:
+    inj = parse(text)
+    if expect is not None:
+        inj = type(inj)(**{**inj.__dict__, "expect": expect})
+    e = default_expectation(inj, ICD)
+    return e.outcome, e.code, e.latched
+
+
+@pytest.mark.parametrize(("text", "owed"), [
+    ("BENCH_Wheel:drop@1s+0.06s", ("react", "SENSOR_TIMEOUT", False)),
+    ("BENCH_Wheel:drop@1s+0.03s", ("tolerate", None, False)),
+    ("BENCH_Wheel:drop@1s+0.04s", ("", "SENSOR_TIMEOUT", False)),
+    ("BENCH_HMI:drop@1s+0.12s", ("react", "HMI_TIMEOUT", False)),
+    ("BENCH_HMI:drop@1s+0.06s", ("tolerate", None, False)),
+    ("BENCH_HMI:drop@1s+0.1s", ("", "HMI_TIMEOUT", False)),
+    ("BENCH_Battery:drop@1s+5s", ("tolerate", None, False)),
+    ("BENCH_Pedal:crc@1s+0.1s", ("react", "E2E_ERROR", False)),
+    ("BENCH_Motor:counter_skip@1s+0.1s", ("react", "E2E_ERROR", False)),
+    ("BENCH_Battery:crc@1s+0.1s", ("", "E2E_ERROR", False)),
+    ("BENCH_Wheel.WheelSpeed:signal_invalid@1s+0.1s", ("react", "SIGNAL_INVALID", True)),
+    ("BENCH_Wheel.WheelSpeed:signal_value=0@1s+2s", ("by rule", None, False)),
+])
+def test_what_each_injection_is_owed_by_default(text: str, owed: tuple[Any, ...]) -> None:
+    assert _owed(text) == owed
+
+
+def test_expect_overrides_the_default_and_an_open_case_must_say_it() -> None:
+    assert _owed("BENCH_Wheel:drop@1s+0.04s", "react") == ("react", "SENSOR_TIMEOUT", False)
+    assert _owed("BENCH_Battery:crc@1s+0.1s", "tolerate") == ("tolerate", None, False)
+    with pytest.raises(InjectionError) as err:
+        check_expectations([parse("BENCH_Wheel:drop@1s+0.04s")], ICD)
+    assert err.value.key.endswith(".expect") and "say expect" in str(err.value)
+    with pytest.raises(InjectionError, match="10 ms sensor frames, not BENCH_Battery"):
+        check_expectations([parse("BENCH_Battery:counter_freeze@1s+0.1s")], ICD)
+
+
+MATRIX = ("BENCH_Wheel:crc@1s+0.3s", "BENCH_Pedal:counter_freeze@3s+0.3s",
+          "BENCH_Motor:counter_repeat@5s+0.3s", "BENCH_Wheel:counter_skip@7s+0.3s",
+          "BENCH_Pedal:dlc@9s+0.3s", "BENCH_Motor:duplicate@11s+0.3s",
+          "BENCH_Wheel:drop@13s+0.2s", "BENCH_Pedal:drop@15s+0.03s",
+          "BENCH_Battery:drop@16s+1s")
+
+
+def _rows(faults: tuple[str, ...] = ()) -> tuple[Any, dict[str, list[dict[str, Any]]]]:
+    run = simulate(duration_s=19.0, faults=faults,
+                   fault_injections=tuple(parse(t) for t in MATRIX),
+                   required=("fault_reaction", "fault_tolerance"))
+    result, _, _ = evaluate(run)
+    rows = {g: result.gates[g].figures["injections"] for g in ("fault_reaction",
+                                                               "fault_tolerance")}
+    return result, rows
+
+
+def _failed(rows: dict[str, list[dict[str, Any]]]) -> dict[str, list[str]]:
+    return {g: [f"{r['kind']} {r['target']}" for r in rs if r["verdict"] != "PASS"]
+            for g, rs in rows.items()}
+
+
+def test_the_reference_controller_reacts_and_tolerates_as_owed() -> None:
+    result, rows = _rows()
+    assert str(result.gates["fault_reaction"].verdict) == "PASS"
+    assert str(result.gates["fault_tolerance"].verdict) == "PASS"
+    react = {r["kind"]: r for r in rows["fault_reaction"]}
+    assert set(react) == {"crc", "counter_freeze", "counter_repeat", "counter_skip", "dlc",
+                          "duplicate", "drop"}
+    assert [r["kind"] for r in rows["fault_tolerance"]] == ["drop", "drop"]
+    for r in react.values():
+        assert r["reaction_s"] is not None and 0.0 <= r["reaction_s"] <= 0.1, r
+        assert r["code_seen"] == (1 if r["kind"] == "drop" else 2), r
+        assert 0.5 - 1e-6 <= r["recovery_s"] <= 0.52, r
+    # the clock starts where faults.md says: the second frame of a freeze, 50 ms after the
+    # last frame before a drop
+    assert react["counter_freeze"]["onset_s"] == pytest.approx(3.01)
+    assert react["drop"]["onset_s"] == pytest.approx(12.99 + 0.05)
+    assert react["counter_repeat"]["first_valid_s"] == pytest.approx(5.01)
+
+
+@pytest.mark.parametrize(("variant", "failing"), [
+    ("ignores-crc", {"fault_reaction": ["crc BENCH_Wheel"]}),
+    ("ignores-counter", {"fault_reaction": [
+        "counter_freeze BENCH_Pedal", "counter_repeat BENCH_Motor", "counter_skip BENCH_Wheel",
+        "duplicate BENCH_Motor"]}),
+    ("overreacts", {"fault_tolerance": ["drop BENCH_Pedal"]}),
+    ("recovers-early", {"fault_reaction": [
+        "crc BENCH_Wheel", "counter_freeze BENCH_Pedal", "counter_repeat BENCH_Motor",
+        "counter_skip BENCH_Wheel", "dlc BENCH_Pedal", "duplicate BENCH_Motor",
+        "drop BENCH_Wheel"]}),
+])
+def test_each_fault_variant_fails_exactly_the_injections_of_its_class(
+        variant: str, failing: dict[str, list[str]]) -> None:
+    result, rows = _rows((variant,))
+    got = {g: names for g, names in _failed(rows).items() if names}
+    assert got == failing
+    assert {g for g, r in result.gates.items() if str(r.verdict) == "FAIL"} == set(failing)
+
+
+def test_an_injection_that_disturbs_no_frame_is_inconclusive_not_passed() -> None:
+    # every 50th frame inside 0.2 s: 20 frames, none disturbed
+    run = simulate(duration_s=3.0, fault_injections=(parse("BENCH_Wheel:crc=50@1s+0.2s"),),
+                   required=("fault_reaction",))
+    result, _, _ = evaluate(run)
+    gate = result.gates["fault_reaction"]
+    assert str(gate.verdict) == "INCONCLUSIVE"
+    assert "no disturbed frame" in gate.figures["injections"][0]["problem"]
+
+
+def test_a_run_that_ends_before_the_recovery_is_inconclusive() -> None:
+    run = simulate(duration_s=1.4, fault_injections=(parse("BENCH_Wheel:crc@1s+0.3s"),),
+                   required=("fault_reaction",))
+    result, _, _ = evaluate(run)
+    row = result.gates["fault_reaction"].figures["injections"][0]
+    assert str(result.gates["fault_reaction"].verdict) == "INCONCLUSIVE"
+    assert row["reaction_s"] == 0.0 and "ended before" in row["problem"]
+
+
+def test_the_fault_records_go_through_the_mcap_and_check_reproduces_the_gates(
+        tmp_path: Path) -> None:
+    from hil.mcaplog.reader import read_run
+
+    run = simulate(duration_s=6.0, faults=("recovers-early",),
+                   fault_injections=(parse("BENCH_Wheel:crc@1s+0.3s"),
+                                     parse("BENCH_Pedal:drop@3s+0.03s")),
+                   required=("fault_reaction", "fault_tolerance"))
+    path = tmp_path / "run.mcap"
+    write_run(path, run)
+    log = read_run(path)
+    assert [(e["event"], e["injection"]["kind"]) for e in log.fault_events] == [
+        ("start", "crc"), ("end", "crc"), ("start", "drop"), ("end", "drop")]
+    proc = subprocess.run([sys.executable, "-m", "hil.cli.main", "check", str(path), "--json"],
+                          capture_output=True, text=True, timeout=120)
+    out = json.loads(proc.stdout)
+    assert out["stored_summary_matches"] is True, out["differences"]
+    assert out["gates"]["fault_reaction"]["verdict"] == "FAIL"
+    assert out["gates"]["fault_tolerance"]["verdict"] == "PASS"
+
+
+@pytest.mark.sealed
+@pytest.mark.heavy
+@pytest.mark.parametrize("variant", ["", "recovers-early"])
+def test_the_real_controller_against_every_self_recovering_kind(tmp_path: Path,
+                                                                variant: str) -> None:
+    """Sealed LOCKSTEP, the real bench and controller process, re-judged by hil check."""
+    controller = "hil-controller" + (f" --fault {variant}" if variant else "")
+    argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario",
+            str(FILES / "fault_kinds.toml"), "--controller", controller, "--interface",
+            "udp_multicast", "--channel", "239.74.163.11", "--time-mode", "lockstep", "--out",
+            str(tmp_path / "o"), "--quiet", "--no-report"]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=300,
+                          stdin=subprocess.DEVNULL)
+    summary_path = tmp_path / "o" / "summary.json"
+    assert summary_path.exists(), proc.stdout + proc.stderr
+    summary = json.loads(summary_path.read_text())
+    rows = {g: summary["gates"][g]["figures"]["injections"]
+            for g in ("fault_reaction", "fault_tolerance")}
+    failed = {g: v for g, v in _failed(rows).items() if v}
+    if variant:
+        assert summary["verdict"] == "FAIL"
+        assert failed == {"fault_reaction": [
+            "crc BENCH_Wheel", "counter_freeze BENCH_Pedal", "counter_repeat BENCH_Motor",
+            "counter_skip BENCH_Wheel", "dlc BENCH_Pedal", "duplicate BENCH_Motor",
+            "drop BENCH_Wheel"]}
+    else:
+        assert summary["verdict"] == "PASS", failed
+        assert len(rows["fault_reaction"]) == 7 and len(rows["fault_tolerance"]) == 3
+    check = subprocess.run([sys.executable, "-m", "hil.cli.main", "check",
+                            str(tmp_path / "o" / "fault_kinds.mcap")],
+                           capture_output=True, text=True, timeout=300)
+    assert "stored summary reproduced" in check.stdout, check.stdout + check.stderr
