@@ -8,6 +8,7 @@ process, re-judged from its MCAP by ``hil check``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -19,17 +20,20 @@ from gate_streams import evaluate, simulate, write_run
 
 from hil.binding import default as default_binding
 from hil.inject.expect import check_expectations, default_expectation
-from hil.inject.spec import InjectionError, parse
+from hil.inject.spec import FaultInjection, InjectionError, parse
 
 FILES = Path(__file__).parent / "files"
 ICD = default_binding().icd
 
 
-def _owed(text: str, expect: str | None = None) -> tuple[str, str | None, bool]:
+def _inj(text: str, expect: str | None = None) -> FaultInjection:
+    """A ``--fault`` SPEC, with the scenario-only ``expect`` if given."""
     inj = parse(text)
-    if expect is not None:
-        inj = type(inj)(**{**inj.__dict__, "expect": expect})
-    e = default_expectation(inj, ICD)
+    return inj if expect is None else dataclasses.replace(inj, expect=expect)
+
+
+def _owed(text: str, expect: str | None = None) -> tuple[str, str | None, bool]:
+    e = default_expectation(_inj(text, expect), ICD)
     return e.outcome, e.code, e.latched
 
 
@@ -193,3 +197,25 @@ def test_the_real_controller_against_every_self_recovering_kind(tmp_path: Path,
                             str(tmp_path / "o" / "fault_kinds.mcap")],
                            capture_output=True, text=True, timeout=300)
     assert "stored summary reproduced" in check.stdout, check.stdout + check.stderr
+
+
+def test_the_report_has_a_row_and_a_strip_plot_per_injection(tmp_path: Path) -> None:
+    from hil.report import write_reports
+
+    run = simulate(duration_s=6.0, fault_injections=(
+        parse("BENCH_Wheel:crc@1s+0.3s"),
+        _inj("BENCH_Battery.PackTemp:signal_offset=5@3s+1s", "tolerate")),
+        required=("fault_reaction", "fault_tolerance"))
+    write_run(tmp_path / "run.mcap", run)
+    write_reports(tmp_path / "run.mcap", tmp_path / "rep")
+    html = (tmp_path / "rep" / "report.html").read_text()
+    section = html[html.index('<h2 id="faults">'):html.index('<h2 id="plots">')]
+    assert section.count("<tr title=") == 2
+    assert "crc on BENCH_Wheel at 1 s for 0.3 s" in section
+    assert "E2E_ERROR after" in section  # the FaultCode by name, with its delay
+    assert section.count('<figure id="fault-') == 2 and section.count("<svg") == 2
+    assert "PackTemp" in section  # the disturbed signal's own strip
+    plain = simulate(duration_s=2.0, required=())
+    write_run(tmp_path / "plain.mcap", plain)
+    write_reports(tmp_path / "plain.mcap", tmp_path / "rep2")
+    assert 'id="faults"' not in (tmp_path / "rep2" / "report.html").read_text()

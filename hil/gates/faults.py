@@ -112,6 +112,7 @@ class _InjectionGate(Gate):
         self._sensor_names = {m.frame_id: m.name for m in self.icd.sensors}
         self.status_id = self.icd.status.frame_id
         self.fault_code = self.icd.fault_code_signal or ""
+        self._code_name = {raw: name for name, raw in self.icd.fault_code_raw.items()}
         self.pedal_torque_nm = 0.0
 
     def on_fault(self, rec: FaultRecord) -> None:
@@ -270,6 +271,7 @@ class FaultReaction(_InjectionGate):
             out["reaction_s"] = (s["reaction_at_s"] - onset
                                  if s["reaction_at_s"] is not None else None)
             out["code_seen"] = s["code_seen"]
+            out["code_seen_name"] = self._code_name.get(s["code_seen"])
             out["code_s"] = s["code_at_s"] - onset if s["code_at_s"] is not None else None
             reaction_deadline = onset + th["reaction_max_s"]
             code_deadline = onset + th["code_max_s"]

@@ -102,7 +102,8 @@ def write_reports(mcap_path: str | Path, out_dir: str | Path,
         }
     run = RunEvidence(summary=summary, metadata=run.metadata, plant=run.plant,
                       commands=run.commands, attachments=run.attachments,
-                      live_agrees=run.live_agrees, state_every=run.state_every)
+                      live_agrees=run.live_agrees, state_every=run.state_every,
+                      fault_windows=run.fault_windows)
     rendered = render_report(run, base, generated_utc=generated, hostname=socket.gethostname())
     _prepare_out_dir(out)
     write_rendered(out, summary, rendered)

@@ -15,6 +15,7 @@ from typing import Any
 from hil.icdmap import IcdMap
 from hil.limitlines import thresholds_from_summary
 from hil.records import FrameRecord, PeriodRecord
+from hil.report.faultseries import FaultWindow
 from hil.report.html import BaselineView, render_html
 from hil.report.junit import junit_xml
 from hil.report.plots import all_plots
@@ -34,6 +35,7 @@ class RunEvidence:
     attachments: Mapping[str, bytes] = field(default_factory=dict)
     live_agrees: bool | None = None  # offline gates == the live summary in the MCAP (None: none)
     state_every: int = 1  # the MCAP holds every n-th period (>1: the live summary, not re-run)
+    fault_windows: tuple[FaultWindow, ...] = ()  # around each fault injection (strip plots)
 
     @classmethod
     def from_records(cls, summary: dict[str, Any], metadata: Mapping[str, Mapping[str, str]],
@@ -70,6 +72,6 @@ def render_report(run: RunEvidence, baseline: RunEvidence | None = None,
             if baseline is not None else None)
     html = render_html(summary, run.metadata, plots, run.attachments, baseline=view,
                        generated_utc=generated_utc, live_agrees=run.live_agrees,
-                       state_every=run.state_every)
+                       state_every=run.state_every, fault_windows=run.fault_windows)
     junit = junit_xml(summary, hostname=hostname, timestamp=generated_utc)
     return RenderedReport(html=html, junit=junit)

@@ -23,6 +23,7 @@ from typing import Any
 from hil.errors import ConfigError
 from hil.records import FaultRecord
 from hil.report.build import RunEvidence
+from hil.report.faultseries import FaultWindows
 from hil.report.series import SeriesBuilder
 
 logger = logging.getLogger(__name__)
@@ -60,10 +61,12 @@ def load_evidence(mcap_path: str | Path, mcap_label: str | None = None) -> RunEv
     gates = GateSet(stream.info)
     info = stream.info
     series = SeriesBuilder(info.icd, thresholds=run_thresholds(info.thresholds))
+    windows = FaultWindows(series.icd)
     thinned = info.state_every > 1
     for rec in stream.all_records():  # one pass, one record at a time: bounded memory
         if not thinned:
             gates.on_record(rec)
+        windows.add(rec)
         if not isinstance(rec, FaultRecord):
             series.add(rec)
     end = require_end(path, stream.end)
@@ -76,7 +79,8 @@ def load_evidence(mcap_path: str | Path, mcap_label: str | None = None) -> RunEv
         stored["mcap"] = label
         return RunEvidence(summary=stored, metadata=stream.metadata, plant=series.plant(),
                            commands=series.commands(), attachments=dict(stream.attachments),
-                           live_agrees=None, state_every=info.state_every)
+                           live_agrees=None, state_every=info.state_every,
+                           fault_windows=tuple(windows.windows))
     result = gates.finish(end)
     command = stream.metadata.get("controller", {}).get("command", EXTERNAL)
     summary: dict[str, Any] = build_summary(
@@ -85,4 +89,4 @@ def load_evidence(mcap_path: str | Path, mcap_label: str | None = None) -> RunEv
     agrees = _live_agrees(path, summary, stream.summary)
     return RunEvidence(summary=summary, metadata=stream.metadata, plant=series.plant(),
                        commands=series.commands(), attachments=dict(stream.attachments),
-                       live_agrees=agrees)
+                       live_agrees=agrees, fault_windows=tuple(windows.windows))

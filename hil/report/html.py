@@ -21,6 +21,8 @@ from typing import Any
 from hil.jsonvalues import json_clean
 from hil.report.compare import GateComparison, compare_gates
 from hil.report.energy import energy_section
+from hil.report.faults import fault_section
+from hil.report.faultseries import FaultWindow
 from hil.report.keyfigures import key_line, requirement
 from hil.report.plots import Plot
 from hil.report.values import DASH, format_mapping, format_value
@@ -356,7 +358,8 @@ def _metadata(metadata: Mapping[str, Mapping[str, str]], attachments: Mapping[st
 def render_html(summary: Mapping[str, Any], metadata: Mapping[str, Mapping[str, str]],
                 plots: Sequence[Plot], attachments: Mapping[str, bytes] | None = None,
                 baseline: BaselineView | None = None, generated_utc: str = "",
-                live_agrees: bool | None = None, state_every: int = 1) -> str:
+                live_agrees: bool | None = None, state_every: int = 1,
+                fault_windows: Sequence[FaultWindow] = ()) -> str:
     """The whole page as one string."""
     comparison = (compare_gates(summary, baseline.summary) if baseline is not None else None)
     title = f"{summary.get('verdict', '')} {summary.get('scenario', '')} - HIL acceptance report"
@@ -373,6 +376,7 @@ def render_html(summary: Mapping[str, Any], metadata: Mapping[str, Mapping[str, 
         "(defaults merged with the scenario's overrides).</p>",
         _gate_table(summary, comparison),
         _agreement(live_agrees, state_every),
+        fault_section(summary.get("gates", {}) or {}, fault_windows),
         _plots(plots),
         energy_section(summary),
         _bench(summary),
