@@ -142,6 +142,10 @@ class Codec:
                              f"{', '.join(sorted(self._by_name))}")
         return spec
 
+    def knows(self, name: str) -> bool:
+        """Whether the DBC has a message ``name``."""
+        return name in self._by_name
+
     @property
     def message_names(self) -> tuple[str, ...]:
         """Every message of the DBC, in DBC order."""

@@ -83,6 +83,12 @@ def tx_frame_record(name: str, signals: Mapping[str, float], msg: can.Message,
                     sim_time_s: float, wall_time_ns: int, codec: Codec) -> FrameRecord:
     """A frame the bench sent: its signals plus the E2E CRC and counter it carried."""
     data = bytes(msg.data)
+    if not codec.knows(name):  # foreign traffic the bench sends (a fault injection's flood)
+        return FrameRecord(
+            seq=0, sim_time_s=sim_time_s, wall_time_ns=wall_time_ns, direction=DIRECTION_TX,
+            arbitration_id=msg.arbitration_id, is_extended_id=bool(msg.is_extended_id),
+            is_error_frame=False, is_remote_frame=False, dlc=msg.dlc, data=data, message=name,
+            signals=None)
     sig = dict(signals)
     prot = codec.protection(name)
     if len(data) == codec.db.get_message_by_name(name).length:  # not a dlc fault's frame

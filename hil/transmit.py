@@ -24,7 +24,7 @@ from hil.command import CommandTracker
 from hil.dropouts import DropoutPlan
 from hil.frameport import FramePort
 from hil.hmi import HmiSignals, HmiState
-from hil.inject.apply import Injector
+from hil.inject.apply import FLOOD_NAME, Injector
 from hil.txschedule import ClockSignals, Schedule, SignalMapper
 
 log = logging.getLogger(__name__)
@@ -68,6 +68,7 @@ class Transmitter:
         t_s = sim_ms / 1000.0
         out: list[Prepared] = []
         injector = self.injector if running else None
+        period_s = self.schedule.control_period_ms / 1000.0
         if injector is not None:
             self.update_injections(t_s, row)
         for name in self.schedule.due(schedule_ms):
@@ -87,6 +88,11 @@ class Transmitter:
                            for s, m in injector.frames(name, signals, t_s))
                 continue
             out.append(Prepared(name, signals, self.codec.encode(name, signals)))
+        if injector is not None:  # late frames go out after the period's own, then a flood
+            out.extend(Prepared(name, s, m, disturbed=True)
+                       for name, s, m in injector.delayed(t_s, period_s))
+            out.extend(Prepared(FLOOD_NAME, {}, m, disturbed=True)
+                       for m in injector.flood(t_s, period_s))
         return out
 
     def update_injections(self, t_s: float, row: np.ndarray) -> None:
@@ -129,5 +135,5 @@ class Transmitter:
                 continue
             if p.name == self._clock_name:
                 self.commands.clock_sent(self.codec.counter_in(p.name, data))
-            if on_sent is not None:
+            if on_sent is not None and p.name != FLOOD_NAME:  # a flood has no schedule
                 on_sent()

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 
 from hil.binding import default as default_binding
@@ -42,6 +43,8 @@ from hil.controller.faults import ControllerOptions
 from hil.controller.wire import ControllerWire
 from hil.dropouts import DropoutPlan
 from hil.gates import GateSet
+from hil.inject.apply import FLOOD_NAME, Injector
+from hil.inject.spec import FaultInjection
 from hil.mcaplog.writer import RunLogWriter
 from hil.recorder import (
     PERIOD_COLUMNS,
@@ -50,8 +53,6 @@ from hil.recorder import (
     rx_frame_record,
     tx_frame_record,
 )
-from hil.inject.apply import Injector
-from hil.inject.spec import FaultInjection
 from hil.records import FaultRecord, FrameRecord, Injection, PeriodRecord, RunEnd, RunInfo
 from hil.summary import build_summary
 
@@ -169,15 +170,19 @@ def simulate(
         else:
             frames = [(signals, bench.encode(name, signals))]
         for sent_signals, msg in frames:
-            rec = tx_frame_record(name, sent_signals, msg, t, wall_ns, bench)
-            rec.seq = nxt()
-            counts["tx"] += 1
-            records.append(rec)
-            if name in ("BENCH_Wheel", "BENCH_Pedal", "BENCH_Motor"):
-                decoded = dut.decode(msg)
-                core.on_sensor(name, decoded.signals, tuple(e.name for e in decoded.errors))
-            if name == "BENCH_Clock":
-                clock_counter[0] = msg.data[1] & 0x0F
+            send(name, sent_signals, msg, t, wall_ns)
+
+    def send(name: str, signals: dict[str, float], msg: can.Message, t: float,
+             wall_ns: int) -> None:
+        rec = tx_frame_record(name, signals, msg, t, wall_ns, bench)
+        rec.seq = nxt()
+        counts["tx"] += 1
+        records.append(rec)
+        if name in ("BENCH_Wheel", "BENCH_Pedal", "BENCH_Motor"):
+            decoded = dut.decode(msg)
+            core.on_sensor(name, decoded.signals, tuple(e.name for e in decoded.errors))
+        if name == "BENCH_Clock":
+            clock_counter[0] = msg.data[1] & 0x0F
 
     dut_counter = {"MCU_Command": 0, "MCU_Status": 0}
 
@@ -221,6 +226,9 @@ def simulate(
         tx("BENCH_Clock", {"RunState": float(RUN_RUNNING if running else RUN_IDLE),
                            "SimTime": float(max(0, round(t * 1000))), "TimeMode": 2.0,
                            "TimeScale": 1.0}, t, wall)
+        if injector is not None and running:  # a flood: after the period's own frames
+            for m in injector.flood(t, PERIOD_S):
+                send(FLOOD_NAME, {}, m, t, wall)
         counter = clock_counter[0]
         if silent_from_s is not None and running and t >= silent_from_s:
             return
@@ -237,6 +245,9 @@ def simulate(
             last_cmd_t = t
         if k % 10 == 0:
             rx("MCU_Status", wire.status(core), t, wall + int(response_us * 1e3) + 1000)
+        if injector is not None and running:  # late frames: after the clock, so the
+            for name, s, m in injector.delayed(t, PERIOD_S):  # controller's next step
+                send(name, s, m, t, wall)
 
     for k in (-3, -2, -1):
         sensors(k * PERIOD_S, False, k)

@@ -219,3 +219,62 @@ def test_the_report_has_a_row_and_a_strip_plot_per_injection(tmp_path: Path) -> 
     write_run(tmp_path / "plain.mcap", plain)
     write_reports(tmp_path / "plain.mcap", tmp_path / "rep2")
     assert 'id="faults"' not in (tmp_path / "rep2" / "report.html").read_text()
+
+
+def test_delay_and_flood_are_judged_like_the_timeouts_and_tolerated() -> None:
+    """A 100 ms delay is a 110 ms gap (SENSOR_TIMEOUT, then the late frames count as
+    valid); a 20 ms delay and a 4000 fps flood are tolerated; a controller that calls a
+    sensor lost after 20 ms faults on the 20 ms delay (a 30 ms gap)."""
+    injections = (parse("BENCH_Wheel:delay=100@1s+1s"), parse("BENCH_Pedal:delay=20@4s+1s"),
+                  parse("BUS:flood=4000@6s+1s"))
+    for faults, failing in (((), {}), (("overreacts",), {
+            "fault_tolerance": ["delay BENCH_Pedal"]})):
+        run = simulate(duration_s=8.5, faults=faults, fault_injections=injections,
+                       required=("fault_reaction", "fault_tolerance"))
+        result, _, _ = evaluate(run)
+        rows = {g: result.gates[g].figures["injections"]
+                for g in ("fault_reaction", "fault_tolerance")}
+        assert {g: v for g, v in _failed(rows).items() if v} == failing, rows
+        assert [r["kind"] for r in rows["fault_tolerance"]] == ["delay", "flood"]
+        react = rows["fault_reaction"][0]
+        assert react["kind"] == "delay" and react["expected_code"] == "SENSOR_TIMEOUT"
+        if not faults:
+            assert react["onset_s"] == pytest.approx(0.99 + 0.05)
+            assert react["first_valid_s"] == pytest.approx(1.1)  # the first late frame
+            assert react["recovery_s"] == pytest.approx(0.5, abs=0.011)
+    floods = [r for r in run.records if getattr(r, "message", None) == "FLOOD"]
+    assert len(floods) == 4000
+
+
+@pytest.mark.sealed
+@pytest.mark.heavy
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_the_bench_survives_a_4000_fps_flood_for_30_s(tmp_path: Path, mode: str) -> None:
+    """The issue's full-rate flood: the frames on /can/tx at 4000 fps (within 5 %), the
+    controller tolerating it, and never a controller FAIL; in REALTIME, where this machine
+    cannot hold bench_health even without a flood, the run is INCONCLUSIVE, not FAIL."""
+    from hil.mcaplog.reader import read_run
+
+    argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario", str(FILES / "flood.toml"),
+            "--controller", "hil-controller", "--interface", "udp_multicast", "--channel",
+            "239.74.163.12", "--time-mode", mode, "--out", str(tmp_path / "o"), "--quiet",
+            "--no-report", "--fault", "BUS:flood=4000@5s+30s"]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=600,
+                          stdin=subprocess.DEVNULL)
+    summary_path = tmp_path / "o" / "summary.json"
+    assert summary_path.exists(), proc.stdout + proc.stderr
+    summary = json.loads(summary_path.read_text())
+    log = read_run(tmp_path / "o" / "flood.mcap")
+    flood = [f for f in log.frames if f.direction == "tx" and f.arbitration_id == 0x001]
+    span_s = 30.0
+    assert abs(len(flood) / span_s - 4000.0) <= 0.05 * 4000.0, len(flood)
+    assert all(5.0 - 1e-9 <= f.sim_time_s < 35.0 for f in flood)
+    assert [int.from_bytes(f.data, "little") for f in flood] == list(range(len(flood)))
+    gates = summary["gates"]
+    assert gates["fault_tolerance"]["verdict"] == "PASS", gates["fault_tolerance"]
+    assert not [g for g, r in gates.items() if r["verdict"] == "FAIL" and g != "bench_health"]
+    if mode == "lockstep":
+        assert summary["verdict"] == "PASS"
+        assert gates["bench_health"]["figures"]["bench_fault_periods"] == 0
+    else:
+        assert summary["verdict"] in ("PASS", "INCONCLUSIVE")

@@ -152,6 +152,52 @@ def test_signal_invalid_sends_the_reserved_raw_value_with_a_good_crc() -> None:
     assert int.from_bytes(data[2:4], "little", signed=True) == -32768  # most negative
 
 
+def test_delay_sends_each_frame_late_in_counter_order_and_flushes_at_the_end() -> None:
+    """20 ms late from 0.10 s for 0.05 s: nothing at 0.10 and 0.11, then each frame two
+    periods late after the period's own; at the end the backlog goes out first."""
+    tx, rx = Codec.load(), Codec.load()
+    injector = Injector([_fault("delay", delay_ms=20.0)], tx)
+    sent: list[tuple[int, float, tuple[str, ...]]] = []  # (period, WheelSpeed, errors)
+    for k in range(PERIODS):
+        t = k * 0.01
+        injector.update(t, 0.0)
+        if k in (12, 15):  # withheld on purpose while it runs (not a bench fault)
+            assert injector.dropping(t) == (("BENCH_Wheel",) if k == 12 else ())
+        frames = injector.frames("BENCH_Wheel", {"WheelSpeed": float(k), "WheelPulseCount": 0},
+                                 t)
+        frames += [(s, m) for _, s, m in injector.delayed(t, 0.01)]
+        for _, msg in frames:
+            d = rx.decode(msg)
+            assert d.signals is not None
+            sent.append((k, d.signals["WheelSpeed"], tuple(e.name for e in d.errors)))
+    assert all(not errors for _, _, errors in sent)  # counters in order throughout
+    by_period: dict[int, list[float]] = {}
+    for k, v, _ in sent:
+        by_period.setdefault(k, []).append(v)
+    assert 10 not in by_period and 11 not in by_period
+    assert by_period[12] == [10.0] and by_period[14] == [12.0]
+    assert by_period[15] == [13.0, 14.0, 15.0]  # the backlog flushed, then the new frame
+    assert [v for _, v, _ in sent] == [float(k) for k in range(PERIODS)]  # none lost
+
+
+def test_flood_sends_foreign_frames_at_its_rate() -> None:
+    tx = Codec.load()
+    flood = parse("BUS:flood=4000,id=0x001@0.1s+0.5s")
+    injector = Injector([flood], tx)
+    frames: list[tuple[float, can.Message]] = []
+    for k in range(100):
+        t = k * 0.01
+        injector.update(t, 0.0)
+        frames += [(t, m) for m in injector.flood(t, 0.01)]
+    assert len(frames) == 2000  # 4000 fps x 0.5 s
+    assert {round(t, 2) for t, _ in frames} == {round(0.1 + 0.01 * i, 2) for i in range(50)}
+    assert all(m.arbitration_id == 0x001 and m.dlc == 8 for _, m in frames)
+    assert [int.from_bytes(m.data, "little") for _, m in frames] == list(range(2000))
+    assert flood.label() == "flood of 0x001 at 4000 fps at 0.1 s for 0.5 s"
+    with pytest.raises(InjectionError, match="0x200 is BENCH_Wheel's ID"):
+        Injector([parse("BUS:flood,id=0x200@1s+1s")], tx)
+
+
 def test_a_start_at_a_distance_begins_when_the_plant_gets_there() -> None:
     tx = Codec.load()
     events: list[tuple[float, str]] = []
@@ -173,7 +219,13 @@ def test_a_start_at_a_distance_begins_when_the_plant_gets_there() -> None:
     ("BENCH_Wheel.WheelSpeed:signal_noise=0.5,seed=3@1s+2s", None),
     ("BENCH_Wheel:crc", "expected MESSAGE"),
     ("BENCH_Wheel:warp@1s+1s", "unknown kind 'warp'"),
-    ("BENCH_Wheel:flood@1s+1s", "is not built yet"),
+    ("BENCH_Wheel:flood@1s+1s", "its target is BUS"),
+    ("BUS:crc@1s+1s", "acts on a bench message"),
+    ("BUS:flood=30000@1s+1s", "at most 20000"),
+    ("BUS:flood,id=0x800@1s+1s", "11-bit CAN ID"),
+    ("BUS:flood=4000,id=0x7F0@1s+30s", None),
+    ("BENCH_Wheel:delay=0@1s+1s", "must be above 0"),
+    ("BENCH_Wheel:delay@1s+1s", "delay needs it"),
     ("BENCH_Wheel:drop=3@1s+1s", "drop takes no value"),
     ("BENCH_Wheel:signal_value@1s+1s", "acts on a signal"),
     ("BENCH_Wheel.WheelSpeed:crc@1s+1s", "acts on the whole frame"),

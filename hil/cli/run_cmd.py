@@ -58,7 +58,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="disturb a bench frame (repeatable; faults.md, docs/faults.md): "
                         "MESSAGE[.SIGNAL]:KIND[=VALUE][,PARAM=VALUE...]@STARTs|STARTm+"
                         "DURATIONs, e.g. BENCH_Wheel:crc@12s+0.3s or "
-                        "BENCH_Battery.PackTemp:signal_offset=5@0s+60s; kinds: "
+                        "BENCH_Battery.PackTemp:signal_offset=5@0s+60s or (foreign traffic on "
+                        "the bus) BUS:flood=4000@10s+30s; kinds: "
                         + ", ".join(KINDS))
     p.add_argument("--stop-on-fail", action="store_true", help="end the run at the first FAIL")
     p.add_argument("--quiet", "-q", action="store_true", help="plain progress lines only")

@@ -49,8 +49,9 @@ class _Row:
         self.start_s = float(injection["start_s"])
         self.end_s = self.start_s + float(injection["duration_s"])
         self.frames_in = 0  # frames of the message sent inside the injection
+        self.frames_disturbed: int | None = None  # the bench's own count (its end record)
         self.onset_s: float | None = None
-        if self.kind == "drop" and last_tx_s is not None:
+        if self.kind in ("drop", "delay") and last_tx_s is not None:
             self.onset_s = last_tx_s + timeout_s(icd, self.message)
         self.last_disturbed_s: float | None = None
         # the first valid frame after the last disturbed one (a drop: after the drop)
@@ -83,6 +84,10 @@ class _Row:
 
     def tx(self, t_s: float) -> None:
         """A frame of the message was sent at ``t_s``."""
+        if self.kind == "delay":  # the frames come late, and the first is the first valid
+            if t_s >= self.start_s - EPS_S and self.first_valid_s is None:
+                self.first_valid_s = t_s
+            return
         if self.start_s - EPS_S <= t_s < self.end_s - EPS_S:
             self.frames_in += 1
             if self.kind != "drop" and self.disturbs(self.frames_in):
@@ -117,6 +122,10 @@ class _InjectionGate(Gate):
 
     def on_fault(self, rec: FaultRecord) -> None:
         if rec.event != "start":
+            for row in self.rows:
+                if (row.injection.get("where") == rec.injection.get("where")
+                        and row.start_s == rec.injection.get("start_s")):
+                    row.frames_disturbed = int(rec.injection.get("frames_disturbed") or 0)
             return
         e = default_expectation(rec.injection, self.icd)
         if e.outcome not in self.wants:
@@ -399,9 +408,9 @@ class FaultTolerance(_InjectionGate):
             if problem is not None:
                 row.out["first_problem_s"] = problem[0]
                 self._fail(seq, row, problem[0], problem[1], self.excuse_window_s or 0.0)
-            elif row.frames_in == 0 and row.kind != "drop" and (now_s >= row.end_s or final):
+            elif row.frames_disturbed == 0 and (now_s >= row.end_s or final):
                 self._undecided(seq, row, min(now_s, row.end_s),
-                                "the bench sent no disturbed frame of the injection")
+                                "the bench disturbed no frame in the injection")
             elif now_s > row.end_s + self.th["after_s"] + EPS_S:
                 self._pass(seq, row, row.end_s + self.th["after_s"])
             elif final:

@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import can
@@ -26,7 +28,7 @@ import numpy as np
 
 from hil.codec import Codec
 from hil.dbcattrs import signal_bounds
-from hil.inject.spec import FaultInjection, InjectionError
+from hil.inject.spec import BUS, FaultInjection, InjectionError
 
 if TYPE_CHECKING:
     from hil.recorder import Recorder
@@ -34,6 +36,7 @@ if TYPE_CHECKING:
 FrameOut = tuple[dict[str, float], can.Message]
 EventSink = Callable[[float, str, dict[str, Any]], None]
 CRC_FLIP = 0xFF  # what a `crc` injection XORs into the CRC byte
+FLOOD_NAME = "FLOOD"  # the message name a flood's frames are recorded under (not in the DBC)
 
 
 @dataclass
@@ -45,6 +48,7 @@ class _State:
     frozen_value: float | None = None
     frozen_counter: int | None = None
     rng: np.random.Generator | None = None
+    queue: deque[tuple[float, dict[str, float], can.Message]] = field(default_factory=deque)
 
     def active(self, t_s: float) -> bool:
         return (self.start_s is not None and not self.ended
@@ -75,6 +79,13 @@ class Injector:
             _no_overlap([st.inj for st in group])
 
     def _check(self, inj: FaultInjection) -> None:
+        if inj.kind == "flood":
+            ident = int(inj.params["id"])
+            for m in self.codec.db.messages:
+                if m.frame_id == ident and not m.is_extended_frame:
+                    raise InjectionError(f"{inj.where}.id", f"0x{ident:03X} is {m.name}'s ID: a "
+                                         "flood is foreign traffic (an ID the DBC does not have)")
+            return
         prot = self.codec.protection(inj.message)
         if inj.kind == "crc" and prot.crc_signal is None:
             raise InjectionError(f"{inj.where}.kind", f"{inj.message} carries no CRC")
@@ -113,9 +124,10 @@ class Injector:
         return message in self._by_message
 
     def dropping(self, t_s: float) -> tuple[str, ...]:
-        """The messages a ``drop`` injection withholds at ``t_s``."""
+        """The messages a ``drop`` or ``delay`` injection withholds at ``t_s`` (a delayed
+        frame goes out in a later period)."""
         return tuple(st.inj.message for st in self._states
-                     if st.inj.kind == "drop" and st.active(t_s))
+                     if st.inj.kind in ("drop", "delay") and st.active(t_s))
 
     def active(self, message: str, t_s: float) -> bool:
         """Whether an injection disturbs ``message``'s frame at ``t_s``."""
@@ -149,6 +161,7 @@ class Injector:
             if st.start_s is not None and not st.ended:
                 st.ended = True
                 self._event(t_s, "end", st)
+            st.queue.clear()  # delayed frames due after the run: never sent
         return [st.inj.label() for st in self._states if st.start_s is None or st.frames == 0]
 
     def _event(self, t_s: float, event: str, st: _State) -> None:
@@ -161,13 +174,22 @@ class Injector:
     # ---------------------------------------------------------------- frames
     def frames(self, message: str, signals: dict[str, float], t_s: float) -> list[FrameOut]:
         """What to send for one due frame of ``message`` at ``t_s`` (possibly nothing)."""
-        active = [st for st in self._by_message.get(message, ()) if st.active(t_s)]
+        states = self._by_message.get(message, ())
+        active = [st for st in states if st.active(t_s)]
+        backlog = [st for st in states if st.queue and st not in active]
         if not active:
-            return [(signals, self.codec.encode(message, signals))]
+            # a delay that ended: its backlog first, in counter order, then this frame
+            out = [(s, m) for st in backlog for _, s, m in _drain(st.queue)]
+            return [*out, (signals, self.codec.encode(message, signals))]
         signals = dict(signals)
         for st in active:
             if st.inj.kind == "drop":
                 st.frames += 1
+                return []
+            if st.inj.kind == "delay":
+                st.frames += 1
+                st.queue.append((t_s + float(st.inj.params["delay_ms"]) / 1000.0, signals,
+                                 self.codec.encode(message, signals)))
                 return []
             if st.inj.signal is not None and st.inj.kind != "signal_invalid":
                 signals[st.inj.signal] = self._signal(st, signals[st.inj.signal])
@@ -202,6 +224,34 @@ class Injector:
             elif kind == "duplicate" or (kind == "counter_repeat" and st.frames == 1):
                 copies = 2
         return [(out_signals, msg)] * copies
+
+    def delayed(self, t_s: float, period_s: float) -> list[tuple[str, dict[str, float],
+                                                                  can.Message]]:
+        """The delayed frames due in the period from ``t_s`` (they go out after its own)."""
+        out = []
+        for st in self._states:
+            while st.queue and st.queue[0][0] < t_s + period_s - 1e-9:
+                _, signals, msg = st.queue.popleft()
+                out.append((st.inj.message, signals, msg))
+        return out
+
+    def flood(self, t_s: float, period_s: float) -> list[can.Message]:
+        """The flood frames of the period from ``t_s``: as many as keep each flood's rate
+        (``floor(fps x time since its start)`` by the period's end), each carrying its
+        running number (8 bytes, little-endian)."""
+        out = []
+        for st in self._by_message.get(BUS, ()):
+            if not st.active(t_s):
+                continue
+            assert st.start_s is not None
+            fps, ident = float(st.inj.params["fps"]), int(st.inj.params["id"])
+            span = min(t_s + period_s, st.start_s + st.inj.duration_s) - st.start_s
+            due = math.floor(span * fps + 1e-6)
+            while st.frames < due:
+                out.append(can.Message(arbitration_id=ident, is_extended_id=False, dlc=8,
+                                       data=st.frames.to_bytes(8, "little"), check=False))
+                st.frames += 1
+        return out
 
     def _signal(self, st: _State, value: float) -> float:
         kind, p = st.inj.kind, st.inj.params
@@ -271,6 +321,13 @@ def _no_overlap(injections: Sequence[FaultInjection]) -> None:
         if b.at_s < a.at_s + a.duration_s - 1e-9:
             raise InjectionError(f"{b.where}.at_s", f"overlaps {a.label()} on the same "
                                  "message; one injection at a time per message")
+
+
+def _drain(queue: deque[tuple[float, dict[str, float], can.Message]]
+           ) -> list[tuple[float, dict[str, float], can.Message]]:
+    out = list(queue)
+    queue.clear()
+    return out
 
 
 def _message(like: can.Message, data: bytes | bytearray) -> can.Message:

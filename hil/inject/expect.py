@@ -79,7 +79,9 @@ def default_expectation(inj: FaultInjection | Mapping[str, Any], icd: IcdMap) ->
     kind, message, duration = str(get("kind")), str(get("message")), float(get("duration_s"))
     expect = get("expect")
     supervised = message in {m.name for m in icd.messages(SUPERVISED)}
-    if kind == "drop":
+    if kind == "delay":  # judged by the timeout rules on the frames' age
+        duration = float(dict(get("params") or {})["delay_ms"]) / 1000.0
+    if kind in ("drop", "delay"):
         code = _timeout_code(icd, message)
         cycle = _cycle_s(icd, message) or icd.control_period_s
         if code is None:

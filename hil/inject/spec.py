@@ -14,6 +14,7 @@ where START is ``12s`` (sim time) or ``150m`` (distance travelled), DURATION
     BENCH_Wheel:crc@12s+0.3s
     BENCH_Battery.PackTemp:signal_offset=5@0s+60s
     BENCH_Pedal:counter_skip=3@40m+0.5s
+    BUS:flood=4000,id=0x001@10s+30s
 
 What can be checked without the DBC is checked here (a :class:`ScenarioError`
 or :class:`ConfigError` naming the key); the message and signal names against
@@ -80,8 +81,13 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
          {"sigma": (float, REQUIRED), "seed": (int, 0)}, signal=True, main="sigma"),
     Kind("signal_invalid", "the signal's reserved invalid raw value (ICD 1.1); E2E valid",
          signal=True),
+    Kind("delay", "each frame sent `delay_ms` late, after the frames of the period it goes "
+         "out in", {"delay_ms": (float, REQUIRED)}, main="delay_ms"),
+    Kind("flood", "foreign frames with `id` at `fps` on the bus (target BUS)",
+         {"id": (int, 0x001), "fps": (float, 2000.0)}, main="fps"),
 )}
-NOT_BUILT = {"delay": "sending frames late", "flood": "foreign traffic at a frame rate"}
+BUS = "BUS"  # a flood's target: the bus, not a message
+MAX_FLOOD_FPS = 20000.0  # above a 1 Mbit/s CAN bus's capacity for 8-byte frames (~8700)
 EXPECTS = ("react", "tolerate")
 
 
@@ -100,8 +106,11 @@ class FaultInjection:
     where: str = ""  # where it was written: "fault[2]" or "--fault ..."
 
     def label(self) -> str:
-        what = f"{self.message}.{self.signal}" if self.signal else self.message
         start = f"{self.at_s:g} s" if self.at_s is not None else f"{self.at_m:g} m"
+        if self.kind == "flood":
+            return (f"flood of 0x{int(self.params['id']):03X} at {self.params['fps']:g} fps "
+                    f"at {start} for {self.duration_s:g} s")
+        what = f"{self.message}.{self.signal}" if self.signal else self.message
         return f"{self.kind} on {what} at {start} for {self.duration_s:g} s"
 
 
@@ -134,13 +143,18 @@ def _params(kind: Kind, given: Mapping[str, Any], where: str) -> dict[str, Any]:
         raise _err(f"{where}.skip", "a jump is at least 2 (1 is the normal step)")
     if out.get("sigma") is not None and out["sigma"] <= 0:
         raise _err(f"{where}.sigma", "must be above 0")
+    if out.get("delay_ms") is not None and out["delay_ms"] <= 0:
+        raise _err(f"{where}.delay_ms", f"must be above 0, got {out['delay_ms']:g}")
+    if kind.name == "flood":
+        if not 0 <= out["id"] <= 0x7FF:
+            raise _err(f"{where}.id", f"an 11-bit CAN ID (0 to 0x7FF), got {out['id']:#x}")
+        if not 0 < out["fps"] <= MAX_FLOOD_FPS:
+            raise _err(f"{where}.fps", f"must be above 0 and at most {MAX_FLOOD_FPS:g}, got "
+                                       f"{out['fps']:g}")
     return out
 
 
 def _kind(name: Any, where: str) -> Kind:
-    if name in NOT_BUILT:
-        raise _err(where, f"{name} ({NOT_BUILT[name]}) is not built yet; the bench "
-                          f"injects {', '.join(KINDS)}")
     kind = KINDS.get(name) if isinstance(name, str) else None
     if kind is None:
         raise _err(where, f"unknown kind {name!r}; one of {', '.join(KINDS)}")
@@ -150,6 +164,10 @@ def _kind(name: Any, where: str) -> Kind:
 def _make(kind: Kind, message: str, signal: str | None, params: Mapping[str, Any],
           at_s: float | None, at_m: float | None, duration_s: float, expect: str | None,
           where: str) -> FaultInjection:
+    if (kind.name == "flood") != (message == BUS):
+        raise _err(f"{where}.message", f"a flood is foreign traffic on the bus: its target is "
+                   f"{BUS}" if kind.name == "flood" else f"{kind.name} acts on a bench message, "
+                   f"not the {BUS}")
     if kind.signal and not signal:
         raise _err(f"{where}.signal", f"{kind.name} acts on a signal: name one")
     if not kind.signal and signal:
@@ -174,7 +192,7 @@ def from_table(entry: Any, where: str) -> FaultInjection:
     if not isinstance(entry, dict):
         raise _err(where, "must be a table")
     kind = _kind(entry.get("kind"), f"{where}.kind")
-    message = entry.get("message")
+    message = entry.get("message", BUS if kind.name == "flood" else None)
     if not isinstance(message, str) or not message:
         raise _err(f"{where}.message", "a bench message of the DBC is required")
     signal = entry.get("signal")
@@ -196,7 +214,7 @@ _SPEC = re.compile(r"^(?P<target>[^:@]+):(?P<kind>[a-z_]+)(?:=(?P<main>[^,@]+))?
 
 def _number(text: str, kind: type, where: str) -> Any:
     try:
-        return int(text) if kind is int else float(text)
+        return int(text, 0) if kind is int else float(text)
     except ValueError:
         raise _err(where, f"{text!r} is not a{'n integer' if kind is int else ' number'}"
                           ) from None
@@ -235,6 +253,8 @@ def check_against(injections: Sequence[FaultInjection], bench_messages: Mapping[
     ``bench_messages``: message name -> its payload signals (CRC and counter excluded).
     """
     for inj in injections:
+        if inj.kind == "flood":
+            continue  # on the bus (hil.inject.apply checks its ID against the DBC)
         if inj.message == clock:
             raise _err(f"{inj.where}.message", f"{clock} is the clock; disturbing it is "
                               "not a fault of the controller's inputs")
