@@ -79,6 +79,8 @@ class IcdMap:
     # FaultCode name (FAULT_CODES, FAULT_CODES_1_1) -> raw value; empty: a run recorded before
     # it was kept (then the raw value is the name's index, as in the bench's own ICD)
     fault_code_raw: dict[str, int] = field(default_factory=dict)
+    # the bound sensors: plant quantity -> "Message.Signal" (empty: a run recorded before)
+    sensor_signals: dict[str, str] = field(default_factory=dict)
     _assist_code: dict[int, int] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:

@@ -278,3 +278,24 @@ def test_the_bench_survives_a_4000_fps_flood_for_30_s(tmp_path: Path, mode: str)
         assert gates["bench_health"]["figures"]["bench_fault_periods"] == 0
     else:
         assert summary["verdict"] in ("PASS", "INCONCLUSIVE")
+
+
+def test_a_gate_on_a_falsified_input_is_excused_not_failed() -> None:
+    """WheelSpeed forced to 0 while the bike passes 25 km/h: the controller assists on (it
+    believes the bike stands), so on the true speed the cutoff is missed; that is the
+    injection's doing, judged by the fault gates, so cutoff_command is excused
+    (INCONCLUSIVE, naming the injection); without the injection the same run PASSES."""
+    from gate_streams import ramp
+
+    inj = _inj("BENCH_Wheel.WheelSpeed:signal_value=0@1s+3s", "tolerate")
+    run = simulate(duration_s=6.0, speed_kmh=ramp([(0.0, 22.0), (2.0, 26.0), (6.0, 26.0)]),
+                   fault_injections=(inj,), required=("cutoff_command",))
+    result, _, _ = evaluate(run)
+    cutoff = result.gates["cutoff_command"]
+    assert str(cutoff.verdict) == "INCONCLUSIVE"
+    assert cutoff.failure is not None
+    assert cutoff.failure["falsified_by"] == inj.label()
+    assert str(result.gates["fault_tolerance"].verdict) == "PASS"  # it did not fault
+    plain = simulate(duration_s=6.0, speed_kmh=ramp([(0.0, 22.0), (2.0, 26.0), (6.0, 26.0)]),
+                     required=("cutoff_command",))
+    assert str(evaluate(plain)[0].gates["cutoff_command"].verdict) == "PASS"

@@ -49,6 +49,9 @@ class Gate:
     frames: ClassVar[tuple[tuple[str, str], ...]] = ()
     all_frames: ClassVar[bool] = False
     excuse_window_s: ClassVar[float | None] = None
+    # the bound sensor quantities (hil.binding) whose use by the controller the gate judges:
+    # a violation while a fault injection falsifies one of them is excused (faults.md)
+    inputs: ClassVar[tuple[str, ...]] = ()
     positive: ClassVar[frozenset[str]] = frozenset()
     non_negative: ClassVar[frozenset[str]] = frozenset()
 
@@ -95,7 +98,9 @@ class Gate:
 
         It is excused (INCONCLUSIVE instead) when a bench fault (see
         :meth:`RunContext.bench_fault_in`) overlaps ``[t - window, t]``, where
-        the window is ``window_s`` or the class's ``excuse_window_s``.
+        the window is ``window_s`` or the class's ``excuse_window_s``, or when a fault
+        injection falsifies one of the gate's ``inputs`` at ``t`` (its span and 0.5 s
+        after: :meth:`RunContext.falsified`; the fault gates judge that stretch).
         """
         self.exercised = True
         window = self.excuse_window_s if window_s is None else window_s
@@ -103,8 +108,12 @@ class Gate:
         if window is not None:
             fault = self.ctx.bench_fault_in(sim_time_s - window, sim_time_s)
         entry = {"sim_time_s": sim_time_s, **detail}
-        if fault is not None:
-            entry["bench_fault"] = fault
+        falsified = self.ctx.falsified(self.inputs, sim_time_s) if self.inputs else None
+        if fault is not None or falsified is not None:
+            if fault is not None:
+                entry["bench_fault"] = fault
+            else:
+                entry["falsified_by"] = falsified
             self.excused_count += 1
             if len(self.excused) < MAX_LISTED:
                 self.excused.append(entry)

@@ -6,6 +6,7 @@ from collections import deque
 from typing import Any, ClassVar
 
 from hil.gates.base import Gate
+from hil.gates.context import BUS_INPUT
 from hil.gates.results import MAX_LISTED
 from hil.gates.sample import Sample
 from hil.icdmap import CLOCK, COMMAND, STATUS
@@ -117,6 +118,7 @@ class CommandTiming(Gate):
     """
 
     name = "command_timing"
+    inputs = (BUS_INPUT,)  # a flood excuses it: fault_tolerance judges that stretch
     defaults: ClassVar[dict[str, float]] = {
         "period_s": 0.010,
         "tolerance_s": 0.003,
@@ -135,6 +137,7 @@ class CommandTiming(Gate):
         self.commands = 0
         self.out_of_tolerance = 0
         self.excused_periods = 0
+        self.flooded_periods = 0  # out of tolerance while a flood ran (not counted)
         self.last_s: float | None = None
         self.gap_open = False
         self.gaps: list[dict[str, Any]] = []
@@ -199,6 +202,9 @@ class CommandTiming(Gate):
             if self.ctx.bench_fault_in(last, t) is not None:
                 self.excused_periods += 1
                 continue
+            if self.ctx.falsified(self.inputs, t) is not None:  # a flood's: fault_tolerance's
+                self.flooded_periods += 1
+                continue
             self.out_of_tolerance += 1
             if not self.fraction_failed and self.out_of_tolerance > self.allowance:
                 self.fraction_failed = True
@@ -248,7 +254,7 @@ class CommandTiming(Gate):
             self.violate(end.seq, end.sim_time_s, {
                 "problem": "the run ended because the controller stopped answering",
                 "last_command_s": self.last_s}, window_s=None)
-        counted = len(self.periods) - self.excused_periods
+        counted = len(self.periods) - self.excused_periods - self.flooded_periods
         if counted > 0 and not self.fraction_failed:
             frac = (counted - self.out_of_tolerance) / counted
             if frac < self.th["min_in_tolerance_fraction"]:
@@ -262,7 +268,7 @@ class CommandTiming(Gate):
     def figures(self) -> dict[str, Any]:
         p50, p99, pmax = self.periods.percentiles([50.0, 99.0, 100.0])
         l50, l99, lmax = self.latencies_us.percentiles([50.0, 99.0, 100.0])
-        counted = len(self.periods) - self.excused_periods
+        counted = len(self.periods) - self.excused_periods - self.flooded_periods
         longest = [x for x in (pmax, self.trailing_s) if x is not None]
         return {
             "commands": self.commands,
@@ -271,6 +277,7 @@ class CommandTiming(Gate):
             "period_min_s": self.periods.min(),
             "out_of_tolerance": self.out_of_tolerance,
             "excused_periods": self.excused_periods,
+            "flooded_periods": self.flooded_periods,
             "in_tolerance_fraction": ((counted - self.out_of_tolerance) / counted
                                       if counted > 0 else None),
             "gap_count": self.gap_count,

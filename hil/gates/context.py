@@ -44,9 +44,11 @@ from typing import Any
 
 from hil.gates.results import GateEvent, Verdict
 from hil.icdmap import PERIODIC, IcdMap
-from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunInfo
+from hil.records import DIRECTION_RX, DIRECTION_TX, FaultRecord, FrameRecord, PeriodRecord, RunInfo
 
 SAFE_STATE_TIMEOUT_S = 0.050  # gates.md: safe state after 50 ms without MCU_Command
+FALSIFIED_AFTER_S = 0.5  # faults.md: gates on a falsified input are excused this long after
+BUS_INPUT = "bus"  # what a flood falsifies: the bus's timing (command_timing's input)
 # a controller the bench started that waited longer than this for a CPU within one period
 # was held up by the machine, not by itself
 CONTROLLER_WAIT_LIMIT_NS = 1_000_000
@@ -71,6 +73,9 @@ class RunContext:
         self._fault_ends: list[float] = []
         self._fault_info: list[dict[str, Any]] = []
         self._tx_seen: set[int] = set()
+        # (quantity, from_s, to_s, label): the stretches a fault injection falsifies an input
+        self._falsified: list[tuple[str, float, float, str]] = []
+        self._by_signal = {sig: q for q, sig in self.icd.sensor_signals.items()}
 
     # ---------------------------------------------------------------- events
     def emit(self, seq: int, sim_time_s: float, gate: str, verdict: Verdict,
@@ -88,6 +93,36 @@ class RunContext:
         elif (rec.direction == DIRECTION_RX and rec.arbitration_id == self._command_id
               and rec.signals is not None and not rec.errors and rec.sim_time_s >= 0.0):
             self.last_valid_command_s = rec.sim_time_s
+
+    def on_fault(self, rec: FaultRecord) -> None:
+        """An injection starts: the inputs it falsifies, for its span and 0.5 s after."""
+        if rec.event != "start":
+            return
+        inj = rec.injection
+        start = float(inj["start_s"])
+        stop = start + float(inj["duration_s"]) + FALSIFIED_AFTER_S
+        label = str(inj.get("label", inj["kind"]))
+        for quantity in self._falsifies(inj):
+            self._falsified.append((quantity, start, stop, label))
+
+    def _falsifies(self, inj: dict[str, Any]) -> list[str]:
+        kind, message = inj["kind"], inj["message"]
+        if kind == "flood":
+            return [BUS_INPUT]
+        if kind.startswith("signal_") and inj.get("signal"):
+            q = self._by_signal.get(f"{message}.{inj['signal']}")
+            return [q] if q is not None else []
+        if kind in ("drop", "delay"):
+            return [q for q, sig in self.icd.sensor_signals.items()
+                    if sig.split(".", 1)[0] == message]
+        return []
+
+    def falsified(self, inputs: tuple[str, ...], t_s: float) -> str | None:
+        """The label of an injection falsifying one of ``inputs`` at ``t_s``, or None."""
+        for quantity, start, stop, label in self._falsified:
+            if quantity in inputs and start - 1e-9 <= t_s <= stop + 1e-9:
+                return label
+        return None
 
     def before_period(self, rec: PeriodRecord) -> None:
         """Update from a period record before the gates see it (marks bench faults)."""

@@ -101,6 +101,7 @@ class Derating(Gate):
     """
 
     name = "derating"
+    inputs = ("case_temp",)  # a falsified MotorCaseTemp excuses it (faults.md)
     defaults: ClassVar[dict[str, float]] = {
         "derate_start_k": 340.0,
         "derate_end_k": 360.0,

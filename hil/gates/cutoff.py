@@ -62,6 +62,7 @@ class CutoffCommand(Gate):
     """
 
     name = "cutoff_command"
+    inputs = ("wheel_speed",)  # a falsified WheelSpeed excuses it (faults.md)
     defaults: ClassVar[dict[str, float]] = {
         "latency_max_s": 0.030,
     }
@@ -191,6 +192,7 @@ class CutoffTorque(Gate):
     """
 
     name = "cutoff_torque"
+    inputs = ("wheel_speed",)
     defaults: ClassVar[dict[str, float]] = {
         "torque_max_nm": 0.5,
         "settle_s": 1.0,
@@ -291,6 +293,7 @@ class ReengageHysteresis(Gate):
     """
 
     name = "reengage_hysteresis"
+    inputs = ("wheel_speed",)
     defaults: ClassVar[dict[str, float]] = {
         "cutoff_kmh": 25.0,
         "hysteresis_kmh": 1.08,

@@ -122,6 +122,7 @@ class GateSet:
                 on_frame(rec)
             self.ctx.after_frame(rec)
         elif isinstance(rec, FaultRecord):
+            self.ctx.on_fault(rec)
             for on_fault in self._faults:
                 on_fault(rec)
         else:
