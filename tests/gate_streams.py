@@ -113,6 +113,10 @@ def simulate(
     case_temp_k: Callable[[float], float] = lambda t: 300.0,
     winding_temp_k: Callable[[float], float] | None = None,
     pedal_torque_nm: float = 20.0,
+    pedal_torque_at: Callable[[float], float] | None = None,
+    cadence_rpm: Callable[[float], float] = lambda t: 60.0,
+    motor_speed_rpm: Callable[[float], float] = lambda t: 0.0,
+    fault_ack: Callable[[float], int] = lambda t: 0,
     faults: tuple[str, ...] = (),
     injections: tuple[Injection, ...] = (),
     fault_injections: tuple[FaultInjection, ...] = (),
@@ -139,6 +143,7 @@ def simulate(
     core = ControllerCore(options)
     wire = ControllerWire(default_binding(), dut)
     winding = winding_temp_k or (lambda t: case_temp_k(t) + 10.0)
+    torque = pedal_torque_at or (lambda t: pedal_torque_nm)
     info = RunInfo(scenario="synthetic", time_mode=time_mode, time_scale=1, tick_hz=1000.0,
                    duration_s=duration_s, required_gates=required,
                    thresholds=thresholds or {}, injections=injections)
@@ -178,7 +183,7 @@ def simulate(
         rec.seq = nxt()
         counts["tx"] += 1
         records.append(rec)
-        if name in ("BENCH_Wheel", "BENCH_Pedal", "BENCH_Motor"):
+        if name in core.accepted:
             decoded = dut.decode(msg)
             core.on_sensor(name, decoded.signals, tuple(e.name for e in decoded.errors))
         if name == "BENCH_Clock":
@@ -214,15 +219,22 @@ def simulate(
             suppressed = set()
         if "BENCH_Wheel" not in suppressed:
             tx("BENCH_Wheel", {"WheelSpeed": round(s, 2), "WheelPulseCount": 0}, t, wall)
+        tc = max(t, 0.0)
         if "BENCH_Pedal" not in suppressed:
-            tx("BENCH_Pedal", {"PedalTorque": pedal_torque_nm, "Cadence": 60.0}, t, wall)
+            tx("BENCH_Pedal", {"PedalTorque": torque(tc), "Cadence": round(cadence_rpm(tc), 1)},
+               t, wall)
         if "BENCH_Motor" not in suppressed:
-            tx("BENCH_Motor", {"MotorSpeed": 0.0, "IqMeasured": round(iq, 2),
+            tx("BENCH_Motor", {"MotorSpeed": round(motor_speed_rpm(tc) * 2) / 2,
+                               "IqMeasured": round(iq, 2),
                                "MotorCaseTemp": round(case_temp_k(max(t, 0.0)) - 273.15, 1)},
                t, wall)
         if k % 10 == 0:
             tx("BENCH_Battery", {"PackVoltage": 48.0, "PackCurrent": 1.0, "SOC": 90.0,
                                  "PackTemp": 25.0}, t, wall)
+        if k % 2 == 0:  # ICD 1.1: the rider's HMI every 20 ms
+            tx("BENCH_HMI", {"AssistLevel": 2.0, "SystemEnable": 1.0, "WalkAssist": 0.0,
+                             "FaultAck": float(fault_ack(tc)), "BrakeLever": 0.0,
+                             "Profile": 0.0}, t, wall)
         tx("BENCH_Clock", {"RunState": float(RUN_RUNNING if running else RUN_IDLE),
                            "SimTime": float(max(0, round(t * 1000))), "TimeMode": 2.0,
                            "TimeScale": 1.0}, t, wall)
@@ -275,8 +287,8 @@ def simulate(
         t1 = t + PERIOD_S
         s0, s1 = speed_kmh(t), speed_kmh(t1)
         last = rows[-1]
-        for name, value in (("speed_kmh", s1), ("pedal_torque_nm", pedal_torque_nm),
-                            ("cadence_rpm", 60.0), ("case_temp_k", case_temp_k(t1)),
+        for name, value in (("speed_kmh", s1), ("pedal_torque_nm", torque(t1)),
+                            ("cadence_rpm", cadence_rpm(t1)), ("case_temp_k", case_temp_k(t1)),
                             ("winding_temp_k", winding(t1)), ("pack_temp_k", 298.15),
                             ("ambient_temp_k", 298.15), ("soc_pct", 90.0),
                             ("pack_voltage_v", 48.0), ("pack_current_a", 1.0)):

@@ -49,7 +49,7 @@ def test_every_issue_variant_is_registered() -> None:
     assert set(fault_names()) == {
         "late-cutoff", "slow-decay", "no-hysteresis", "no-derate", "over-cap", "bad-crc",
         "stuck-counter", "silent-after", "ignore-sensor-timeout", "ignores-crc", "ignores-counter",
-        "overreacts", "recovers-early"}
+        "overreacts", "recovers-early", "no-plausibility", "no-latch"}
 
 
 def test_defaults_match_the_issue() -> None:

@@ -21,6 +21,7 @@ import can
 from hil.codec import Codec, Decoded
 from hil.controller.faults import ControllerOptions
 from hil.controller.runtime import RunSummary, run_controller
+from hil.plausibility import implied_wheel_kmh
 
 RUN_IDLE, RUN_RUNNING, RUN_PAUSED, RUN_STOPPED = 0, 1, 2, 3
 TIME_REALTIME, TIME_SCALED, TIME_LOCKSTEP = 0, 1, 2
@@ -39,7 +40,13 @@ class Sensors:
     pedal_torque_nm: float = 10.0
     case_temp_c: float = 30.0
     cadence_rpm: float = 70.0
-    motor_speed_rpm: float = 300.0
+    motor_speed_rpm: float | None = None  # None: the speed's, through the gear (plausible)
+    fault_ack: int = 0  # BENCH_HMI.FaultAck
+
+    def motor_rpm(self) -> float:
+        if self.motor_speed_rpm is not None:
+            return self.motor_speed_rpm
+        return self.speed_kmh / implied_wheel_kmh(1.0)
 
 
 @dataclass
@@ -83,12 +90,16 @@ class LockstepDriver:
         frames = {
             "BENCH_Wheel": {"WheelSpeed": s.speed_kmh, "WheelPulseCount": self.periods % 65536},
             "BENCH_Pedal": {"PedalTorque": s.pedal_torque_nm, "Cadence": s.cadence_rpm},
-            "BENCH_Motor": {"MotorSpeed": s.motor_speed_rpm, "IqMeasured": 0.0,
+            "BENCH_Motor": {"MotorSpeed": round(s.motor_rpm() * 2) / 2, "IqMeasured": 0.0,
                             "MotorCaseTemp": s.case_temp_c},
         }
         if self.periods % 10 == 0:
             frames["BENCH_Battery"] = {"PackVoltage": 36.0, "PackCurrent": 1.0, "SOC": 80.0,
                                        "PackTemp": 25.0}
+        if self.periods % 2 == 0:  # ICD 1.1: the rider's HMI every 20 ms
+            frames["BENCH_HMI"] = {"AssistLevel": 2.0, "SystemEnable": 1.0, "WalkAssist": 0.0,
+                                   "FaultAck": float(s.fault_ack), "BrakeLever": 0.0,
+                                   "Profile": 0.0}
         for name, signals in frames.items():
             if name in skip:
                 continue

@@ -31,13 +31,20 @@ from control import law
 from hil.binding import Binding
 from hil.binding import default as default_binding
 from hil.controller.faults import ControllerOptions
-from hil.controller.sensors import FAULT_E2E_ERROR, FAULT_NONE, SensorMonitor
+from hil.controller.latch import LatchedFaults
+from hil.controller.sensors import (
+    FAULT_E2E_ERROR,
+    FAULT_HMI_TIMEOUT,
+    FAULT_NONE,
+    SensorMonitor,
+)
 from hil.errors import ConfigError
 from hil.icdmap import SUPERVISED
 from hil.units import ZERO_C_K, conversion
 
 logger = logging.getLogger(__name__)
 
+HMI_TIMEOUT_CYCLES = 5  # icd.md 1.1: BENCH_HMI (20 ms) missing for more than 100 ms
 RUN_IDLE = 0
 RUN_RUNNING = 1
 RUN_PAUSED = 2
@@ -62,11 +69,14 @@ class Command:
 
 @dataclass
 class SensorValues:
-    """The newest valid sensor values (held while a sensor is missing)."""
+    """The newest valid sensor values (held while a sensor is missing); None: not bound."""
 
     speed_kmh: float = 0.0
     pedal_torque_nm: float = 0.0
     case_temp_k: float = 25.0 + ZERO_C_K
+    motor_rpm: float | None = None  # the plausibility rules' inputs (ICD 1.1)
+    cadence_rpm: float | None = None
+    fault_ack: int | None = None  # BENCH_HMI.FaultAck
 
 
 @dataclass
@@ -95,6 +105,9 @@ class Readout:
 LAW_INPUTS = (("speed_kmh", "wheel_speed", "km/h"), ("pedal_torque_nm", "pedal_torque", "Nm"),
               ("case_temp_k", "case_temp", "K"))
 """(SensorValues field, binding quantity, the law's unit) of every value the law reads."""
+RULE_INPUTS = (("motor_rpm", "motor_speed", "rpm"), ("cadence_rpm", "cadence", "rpm"))
+"""... and of the plausibility rules' other inputs (ICD 1.1; read where the binding has
+them in a supervised message)."""
 
 
 def supervised_messages(binding: Binding) -> tuple[str, ...]:
@@ -124,6 +137,11 @@ def readouts(binding: Binding) -> tuple[Readout, ...]:
                               f"{s.message}")
         scale, offset = conversion(s.unit, unit)
         out.append(Readout(attribute, s.message, s.signal, scale, offset))
+    for attribute, quantity, unit in RULE_INPUTS:
+        s = bound.get(quantity)
+        if s is not None and s.message in supervised:
+            scale, offset = conversion(s.unit, unit)
+            out.append(Readout(attribute, s.message, s.signal, scale, offset))
     return tuple(out)
 
 
@@ -143,6 +161,17 @@ class ControllerCore:
                                      timeout_ms=options.sensor_timeout_ms,
                                      recovery_ms=options.sensor_recovery_ms,
                                      ignore_timeout=options.ignore_sensor_timeout)
+        # ICD 1.1: the HMI frame is supervised too (its own timeout), and its FaultAck read
+        self.hmi_message = bound.icd.hmi.name if bound.icd.hmi is not None else None
+        ack = (bound.hmi or {}).get("fault_ack")
+        self._ack_signal = ack.signal if ack is not None else None
+        if bound.icd.hmi is not None:
+            self.monitor.add(bound.icd.hmi.name, cycle_ms=float(bound.icd.hmi.cycle_ms),
+                             timeout_ms=HMI_TIMEOUT_CYCLES * bound.icd.hmi.cycle_ms,
+                             code=FAULT_HMI_TIMEOUT)
+        # every bench frame but the clock is looked at (an invalid value in any -> latched)
+        self.accepted = frozenset(m.name for m in bound.icd.sensors)
+        self.latched = LatchedFaults(plausibility=options.plausibility, latch=options.latch)
         self._e2e_errors = E2E_ERRORS - options.e2e_ignored
         self.values = SensorValues()
         self.law_state = law.initial_state(np)
@@ -162,8 +191,8 @@ class ControllerCore:
         ``stamp_ms`` is its arrival time on the controller's time base, or None
         to stamp it with the time of the step that consumes it (clock-slaved modes).
         """
-        if message not in self.sensor_messages:
-            raise ValueError(f"{message!r} is not a supervised sensor message")
+        if message not in self.accepted:
+            raise ValueError(f"{message!r} is not a bench sensor message")
         self.counts.frames += 1
         self.counts.count_errors(errors)
         self._pending.append((message, dict(signals) if signals is not None else None,
@@ -174,20 +203,29 @@ class ControllerCore:
             self.monitor.start(now_ms)
         for message, signals, errors, stamp_ms in self._pending:
             t_ms = now_ms if stamp_ms is None else stamp_ms
+            supervised = message in self.sensor_messages
             bad = self._e2e_errors.intersection(errors)
-            if bad:
-                self.monitor.e2e_error(message, t_ms, "/".join(sorted(bad)))
+            if bad:  # the ICD's E2E rule is the 10 ms sensors'; a bad HMI frame is no frame
+                if supervised:
+                    self.monitor.e2e_error(message, t_ms, "/".join(sorted(bad)))
                 continue
-            if signals is None or "OUT_OF_RANGE" in errors:
-                logger.debug("sensor %s ignored: %s", message, errors or "not decodable")
+            if signals is not None and "OUT_OF_RANGE" in errors:
+                # in range but for the reserved invalid raw value (ICD 1.1): SIGNAL_INVALID
+                self.latched.invalid_frame(t_ms, message)
                 continue
-            self.monitor.valid_frame(message, t_ms)
+            if signals is None:
+                logger.debug("sensor %s ignored: not decodable (%s)", message, errors)
+                continue
+            if supervised or message == self.hmi_message:
+                self.monitor.valid_frame(message, t_ms)
             self._apply(message, signals)
         self._pending.clear()
 
     def _apply(self, message: str, signals: Mapping[str, float]) -> None:
         for r in self._inputs.get(message, ()):
             setattr(self.values, r.attribute, float(signals[r.signal]) * r.scale + r.offset)
+        if message == self.hmi_message and self._ack_signal is not None:
+            self.values.fault_ack = int(signals[self._ack_signal])
 
     def rebase(self, now_ms: float) -> None:
         """The time base changed (a switch between REALTIME and a clock-slaved mode).
@@ -201,13 +239,18 @@ class ControllerCore:
 
     @property
     def fault_code(self) -> int:
-        return self.monitor.fault_code
+        """A latched fault's code outranks a comms fault's (ICD 1.1)."""
+        return self.latched.code or self.monitor.fault_code
 
     def step(self, now_ms: float, run_state: int, clock_echo: int) -> Command:
         """One control period at ``now_ms``: consume queued frames, supervise, command."""
         self._commit(now_ms)
-        fault = self.monitor.evaluate(now_ms)
         v = self.values
+        comms = self.monitor.evaluate(now_ms)
+        latched = (self.latched.update(now_ms, v.speed_kmh, v.motor_rpm, v.pedal_torque_nm,
+                                       v.cadence_rpm, v.fault_ack)
+                   if run_state == RUN_RUNNING else self.latched.code)
+        fault = latched or comms
         if run_state == RUN_RUNNING:
             self.law_state, out = law.step(self.options.law, self.law_state, v.speed_kmh,
                                            v.pedal_torque_nm, v.case_temp_k, np)

@@ -21,6 +21,8 @@ changes, so every variant runs the very same code path as the reference.
 | ignores-counter         | -                   | drives on repeated and skipped alive counters    |
 | overreacts              | ms (20)             | calls a sensor lost after 20 ms instead of 50 ms |
 | recovers-early          | s (0.1)             | clears a comms fault after 0.1 s of valid frames |
+| no-plausibility         | -                   | drives on a stuck or tampered sensor         |
+| no-latch                | -                   | a latched fault clears 0.5 s after its cause |
 
 ``MCU_Status.FirmwareVersion`` tells the variants apart in a report: the
 reference reports :data:`FIRMWARE_REFERENCE` (0x0100); a variant reports
@@ -79,6 +81,9 @@ FAULTS: tuple[FaultKind, ...] = (
               True, 20.0, unit="ms"),
     FaultKind("recovers-early", "clear a comms fault after VALUE s of valid frames instead of "
               "0.5", True, 0.1, unit="s"),
+    FaultKind("no-plausibility", "evaluate no ICD 1.1 plausibility rule (drive on a stuck "
+              "wheel speed)"),
+    FaultKind("no-latch", "let a latched fault clear on its own once its cause is gone 0.5 s"),
 )
 
 _BY_NAME: dict[str, FaultKind] = {kind.name: kind for kind in FAULTS}
@@ -154,7 +159,9 @@ class ControllerOptions:
     ``ignore_sensor_timeout``: a sensor timeout does not lead to FAULT;
     ``e2e_ignored``: the decode errors the controller drives on (``ignores-crc``,
     ``ignores-counter``); ``sensor_timeout_ms`` / ``sensor_recovery_ms``: the sensor
-    monitor's timeout and recovery (``overreacts``, ``recovers-early``).
+    monitor's timeout and recovery (``overreacts``, ``recovers-early``); ``plausibility``
+    / ``latch``: the ICD 1.1 plausibility rules and the latch (``no-plausibility``,
+    ``no-latch``).
     """
 
     law: LawParams = field(default_factory=LawParams)
@@ -166,6 +173,8 @@ class ControllerOptions:
     e2e_ignored: frozenset[str] = frozenset()
     sensor_timeout_ms: float = SENSOR_TIMEOUT_MS
     sensor_recovery_ms: float = SENSOR_RECOVERY_MS
+    plausibility: bool = True
+    latch: bool = True
     firmware_version: int = FIRMWARE_REFERENCE
 
     @classmethod
@@ -216,5 +225,7 @@ class ControllerOptions:
                    else ())),
             sensor_timeout_ms=values.get("overreacts", SENSOR_TIMEOUT_MS),
             sensor_recovery_ms=1000.0 * values.get("recovers-early", SENSOR_RECOVERY_MS / 1e3),
+            plausibility="no-plausibility" not in names,
+            latch="no-latch" not in names,
             firmware_version=firmware_version(parsed),
         )

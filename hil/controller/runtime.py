@@ -205,7 +205,7 @@ class ControllerLoop:
         decoded = self.codec.decode(msg)
         name = decoded.message
         errors = tuple(e.name for e in decoded.errors)
-        if name in self.core.sensor_messages:
+        if name in self.core.accepted:
             if self.clock_name is None and not self.seen_clock and not errors:
                 self._start_clockless()
             stamp_ms = self._arrival_ms(msg) if self.realtime else None

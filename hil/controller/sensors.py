@@ -28,6 +28,9 @@ logger = logging.getLogger(__name__)
 FAULT_NONE = 0
 FAULT_SENSOR_TIMEOUT = 1
 FAULT_E2E_ERROR = 2
+FAULT_HMI_TIMEOUT = 6  # ICD 1.1
+CODE_NAMES = {FAULT_SENSOR_TIMEOUT: "SENSOR_TIMEOUT", FAULT_E2E_ERROR: "E2E_ERROR",
+              FAULT_HMI_TIMEOUT: "HMI_TIMEOUT"}
 
 SENSOR_TIMEOUT_MS = 50.0  # ICD: "missing for more than 50 ms"
 SENSOR_RECOVERY_MS = 500.0  # ICD: "arrived valid for 0.5 s without a gap"
@@ -36,6 +39,9 @@ SENSOR_RECOVERY_MS = 500.0  # ICD: "arrived valid for 0.5 s without a gap"
 @dataclass
 class _Track:
     last_valid_ms: float
+    gap_ms: float
+    timeout_ms: float
+    code: int  # the fault code of its timeout
     streak_start_ms: float | None = None
     timed_out: bool = False
 
@@ -61,6 +67,13 @@ class SensorMonitor:
         self.ignore_timeout = ignore_timeout
         self.fault_code = FAULT_NONE
         self._tracks: dict[str, _Track] | None = None
+        # name -> (gap_ms, timeout_ms, timeout code): the 10 ms sensors, and what add() adds
+        self._specs = {name: (self.gap_ms, timeout_ms, FAULT_SENSOR_TIMEOUT) for name in names}
+
+    def add(self, name: str, *, cycle_ms: float, timeout_ms: float, code: int) -> None:
+        """Supervise one more message (ICD 1.1: ``BENCH_HMI``, its own timeout and code)."""
+        self._specs[name] = (1.5 * cycle_ms, timeout_ms, code)
+        self.names = (*self.names, name)
 
     @property
     def started(self) -> bool:
@@ -68,7 +81,7 @@ class SensorMonitor:
 
     def start(self, now_ms: float) -> None:
         """Begin supervision: every sensor counts as last seen at ``now_ms`` (no streak yet)."""
-        self._tracks = {name: _Track(last_valid_ms=now_ms) for name in self.names}
+        self._tracks = {name: _Track(now_ms, *spec) for name, spec in self._specs.items()}
 
     def _track(self, name: str) -> _Track:
         if self._tracks is None:
@@ -78,7 +91,7 @@ class SensorMonitor:
     def valid_frame(self, name: str, t_ms: float) -> None:
         """A frame of ``name`` arrived intact at ``t_ms``."""
         track = self._track(name)
-        gap = t_ms - track.last_valid_ms > self.gap_ms
+        gap = t_ms - track.last_valid_ms > track.gap_ms
         if track.streak_start_ms is None or gap or track.timed_out:
             track.streak_start_ms = t_ms
         track.timed_out = False
@@ -98,15 +111,15 @@ class SensorMonitor:
             return self.fault_code
         for name, track in self._tracks.items():
             missing_ms = now_ms - track.last_valid_ms
-            if missing_ms > self.timeout_ms:
+            if missing_ms > track.timeout_ms:
                 track.streak_start_ms = None
                 if not track.timed_out:
                     track.timed_out = True
                     logger.info("sensor %s missing for %.1f ms", name, missing_ms)
                 if self.fault_code == FAULT_NONE and not self.ignore_timeout:
-                    logger.warning("sensor %s missing for %.1f ms -> FAULT (SENSOR_TIMEOUT)",
-                                   name, missing_ms)
-                    self.fault_code = FAULT_SENSOR_TIMEOUT
+                    logger.warning("%s missing for %.1f ms -> FAULT (%s)",
+                                   name, missing_ms, CODE_NAMES.get(track.code, track.code))
+                    self.fault_code = track.code
         if self.fault_code != FAULT_NONE and self._healthy(now_ms):
             logger.warning("all sensors valid for %.0f ms -> fault cleared at %.1f ms",
                            self.recovery_ms, now_ms)
@@ -120,6 +133,6 @@ class SensorMonitor:
                 return False
             if now_ms - track.streak_start_ms < self.recovery_ms:
                 return False
-            if now_ms - track.last_valid_ms > self.gap_ms:
+            if now_ms - track.last_valid_ms > track.gap_ms:
                 return False
         return True

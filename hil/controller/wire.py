@@ -20,7 +20,14 @@ from hil.codec import Codec
 from hil.controller.core import Command, ControllerCore
 from hil.dbcattrs import unbound_defaults
 from hil.errors import ConfigError
-from hil.icdmap import ASSIST_STATES, FAULT_CODES, RUN_STATES, SUPERVISED, TIME_MODES
+from hil.icdmap import (
+    ASSIST_STATES,
+    FAULT_CODES,
+    FAULT_CODES_1_1,
+    RUN_STATES,
+    SUPERVISED,
+    TIME_MODES,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,7 +109,10 @@ class ControllerWire:
         """The status message's signals (without E2E fields)."""
         out = dict(self._status_fill)
         fault = self._status["fault_code"]
-        out[fault.signal] = float((fault.values or {})[FAULT_CODES[core.fault_code]])
+        values = fault.values or {}
+        # a 1.1 code on a 1.0 DBC (no value for it) is sent as INTERNAL
+        name = (FAULT_CODES + FAULT_CODES_1_1)[core.fault_code]
+        out[fault.signal] = float(values.get(name, values["INTERNAL"]))
         self._put(out, "speed_estimate", core.values.speed_kmh)
         self._put(out, "firmware_version", float(core.options.firmware_version))
         return out
