@@ -287,4 +287,6 @@ def _icd(file: Path, db: Database, bench: str, sensors: tuple[SensorBinding, ...
         run_state_raw=dict(clock["run_state"].values or {}) if clock else {},
         hmi=_bound(file, db.get_message_by_name(hmi_message)) if hmi_message else None,
         fault_code_raw=dict(fault.values or {}) if fault else {},
-        sensor_signals={s.quantity: f"{s.message}.{s.signal}" for s in sensors})
+        sensor_signals={s.quantity: f"{s.message}.{s.signal}" for s in sensors},
+        sensor_units={s.quantity: s.unit for s in sensors},
+        fault_ack_signal=hmi["fault_ack"].signal if hmi and "fault_ack" in hmi else None)

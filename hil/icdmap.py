@@ -81,6 +81,8 @@ class IcdMap:
     fault_code_raw: dict[str, int] = field(default_factory=dict)
     # the bound sensors: plant quantity -> "Message.Signal" (empty: a run recorded before)
     sensor_signals: dict[str, str] = field(default_factory=dict)
+    sensor_units: dict[str, str] = field(default_factory=dict)  # plant quantity -> its unit
+    fault_ack_signal: str | None = None  # the HMI frame's FaultAck (ICD 1.1), None: not bound
     _assist_code: dict[int, int] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:

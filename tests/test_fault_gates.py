@@ -299,3 +299,60 @@ def test_a_gate_on_a_falsified_input_is_excused_not_failed() -> None:
     plain = simulate(duration_s=6.0, speed_kmh=ramp([(0.0, 22.0), (2.0, 26.0), (6.0, 26.0)]),
                      required=("cutoff_command",))
     assert str(evaluate(plain)[0].gates["cutoff_command"].verdict) == "PASS"
+
+
+def _latched_run(faults: tuple[str, ...], *injections: FaultInjection) -> dict[str, Any]:
+    """15 km/h with a plausible MotorSpeed; the rider stops pedalling at 3 s (crank still,
+    no push) and presses FaultAck at 1.5 s (too early: the cause is not gone 0.5 s) and at
+    4.0 s (valid)."""
+    from hil.plausibility import implied_wheel_kmh
+
+    run = simulate(duration_s=6.0, faults=faults, fault_injections=injections,
+                   motor_speed_rpm=lambda t: 15.0 / implied_wheel_kmh(1.0),
+                   pedal_torque_at=lambda t: 20.0 if t < 3.0 else 0.0,
+                   cadence_rpm=lambda t: 60.0 if t < 3.0 else 0.0,
+                   fault_ack=lambda t: int(1.5 <= t < 1.6 or 4.0 <= t < 4.2),
+                   required=("fault_reaction", "fault_tolerance", "fault_latch"))
+    result, _, _ = evaluate(run)
+    return {g: result.gates[g] for g in ("fault_reaction", "fault_tolerance", "fault_latch")}
+
+
+def test_an_invalid_value_latches_until_a_valid_fault_ack() -> None:
+    gates = _latched_run((), parse("BENCH_Wheel.WheelSpeed:signal_invalid@1s+0.3s"))
+    assert {g: str(r.verdict) for g, r in gates.items()} == {
+        "fault_reaction": "PASS", "fault_tolerance": "NOT_EXERCISED", "fault_latch": "PASS"}
+    react = gates["fault_reaction"].figures["injections"][0]
+    assert react["code_seen_name"] == "SIGNAL_INVALID" and react["reaction_s"] == 0.0
+    latch = gates["fault_latch"].figures["injections"][0]
+    assert latch["acks_ignored"] == 1  # the press at 1.5 s: the cause gone only 0.19 s
+    assert latch["ack_at_s"] == pytest.approx(4.0)
+    assert 0.0 <= latch["release_s"] <= 0.02
+
+
+def test_no_latch_fails_fault_latch_and_the_latch_outlasts_its_cause() -> None:
+    gates = _latched_run(("no-latch",), parse("BENCH_Wheel.WheelSpeed:signal_invalid@1s+0.3s"))
+    assert str(gates["fault_reaction"].verdict) == "PASS"
+    assert str(gates["fault_latch"].verdict) == "FAIL"
+    row = gates["fault_latch"].figures["injections"][0]
+    assert row["problem"] == "left FAULT before a valid FaultAck"
+
+
+def test_a_stuck_wheel_speed_is_judged_by_the_speed_rule() -> None:
+    """WheelSpeed forced to 0 at 15 km/h: the speed rule holds from 1 s, so a reaction is
+    owed 1 s later (SPEED_PLAUSIBILITY, latched); an offset of +1 km/h breaks no rule and
+    is owed tolerance. no-plausibility drives on the stuck value and fails the first."""
+    stuck = parse("BENCH_Wheel.WheelSpeed:signal_value=0@1s+2s")
+    offset = parse("BENCH_Wheel.WheelSpeed:signal_offset=1@4.6s+0.5s")
+    gates = _latched_run((), stuck, offset)
+    assert {g: str(r.verdict) for g, r in gates.items()} == {
+        "fault_reaction": "PASS", "fault_tolerance": "PASS", "fault_latch": "PASS"}
+    react = gates["fault_reaction"].figures["injections"]
+    assert len(react) == 1 and react[0]["expected_code"] == "SPEED_PLAUSIBILITY"
+    assert react[0]["onset_s"] == pytest.approx(2.0)  # 1 s into the implausible state
+    assert 0.0 <= react[0]["reaction_s"] <= 0.02
+    assert gates["fault_tolerance"].figures["injections"][0]["kind"] == "signal_offset"
+    latch = gates["fault_latch"].figures["injections"][0]
+    assert latch["ack_at_s"] == pytest.approx(4.0)
+    bad = _latched_run(("no-plausibility",), stuck, offset)
+    assert str(bad["fault_reaction"].verdict) == "FAIL"
+    assert str(bad["fault_tolerance"].verdict) == "PASS"

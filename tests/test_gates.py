@@ -24,7 +24,7 @@ from hil.scenario import load as load_scenario
 
 GATES_MD_ORDER = ("cutoff_command", "cutoff_torque", "reengage_hysteresis", "current_cap",
                   "derating", "winding_limit", "sensor_timeout_reaction", "fault_reaction",
-                  "fault_tolerance", "e2e_integrity",
+                  "fault_tolerance", "fault_latch", "e2e_integrity",
                   "command_timing", "energy_audit", "bench_health")
 
 

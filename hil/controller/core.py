@@ -218,6 +218,8 @@ class ControllerCore:
                 continue
             if supervised or message == self.hmi_message:
                 self.monitor.valid_frame(message, t_ms)
+            if not errors:
+                self.latched.valid_frame(t_ms, message)
             self._apply(message, signals)
         self._pending.clear()
 

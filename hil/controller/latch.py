@@ -2,7 +2,7 @@
 malfunction needs a user action to restart).
 
     SIGNAL_INVALID       a frame carrying a reserved invalid value (it decodes out of the
-                         DBC range); the cause is gone from the last such frame
+                         DBC range); the cause is gone from the first valid frame after
     SPEED_PLAUSIBILITY   hil.plausibility's speed rule held for more than 1 s
     TORQUE_PLAUSIBILITY  hil.plausibility's torque rule held for more than 3 s
 
@@ -47,14 +47,23 @@ class LatchedFaults:
         self.latch = latch
         self.code = 0
         self.rules = RuleTimer()
-        self._last_invalid_ms: float | None = None
+        self._invalid: set[str] = set()  # messages whose latest frame carried one
+        self._valid_since_ms: float | None = None  # every such message valid again since
         self._ack = 0  # the FaultAck last seen
         self.released = 0  # latched faults released by a valid FaultAck (for the log)
 
     def invalid_frame(self, t_ms: float, message: str) -> None:
         """A frame of ``message`` carried a reserved invalid value."""
-        self._last_invalid_ms = t_ms
+        self._invalid.add(message)
+        self._valid_since_ms = None
         self._latch(FAULT_SIGNAL_INVALID, t_ms, message)
+
+    def valid_frame(self, t_ms: float, message: str) -> None:
+        """A frame of ``message`` arrived valid (the invalid value's cause may be gone)."""
+        if message in self._invalid:
+            self._invalid.discard(message)
+            if not self._invalid:
+                self._valid_since_ms = t_ms
 
     def _latch(self, code: int, t_ms: float, what: str) -> None:
         if self.code:
@@ -64,8 +73,8 @@ class LatchedFaults:
 
     def _absent_s(self, t_ms: float) -> float:
         if self.code == FAULT_SIGNAL_INVALID:
-            return (t_ms - self._last_invalid_ms) / 1e3 if self._last_invalid_ms is not None \
-                else float("inf")
+            since = self._valid_since_ms
+            return 0.0 if since is None else (t_ms - since) / 1e3
         rule = _NAMES[self.code]
         return self.rules.absent_for(rule, t_ms / 1e3)
 

@@ -27,7 +27,9 @@ from hil.gates.base import Gate
 from hil.gates.icd import ASSIST_CUTOFF, ASSIST_DERATE, ASSIST_FAULT, command_values
 from hil.icdmap import COMMAND, SENSORS, STATUS, IcdMap
 from hil.inject.expect import BY_RULE, REACT, TOLERATE, Expectation, default_expectation, timeout_s
+from hil.plausibility import ACK_CAUSE_ABSENT_S, HOLD_S, RuleTimer, ack_allowed
 from hil.records import DIRECTION_RX, DIRECTION_TX, FaultRecord, FrameRecord, PeriodRecord, RunEnd
+from hil.units import conversion
 
 IQ_ZERO_A = 0.005  # half an IqRequest step: "IqRequest = 0" on the wire
 EPS_S = 1e-6  # sim times are whole milliseconds; this absorbs float noise
@@ -35,6 +37,9 @@ PEDALLING_NM = 2.0  # icd.md 1.1: assist is due only while PedalTorque > 2 Nm
 AFTER_S = 0.5  # faults.md: tolerance is judged during the injection and 0.5 s after
 # the frame (1-based, within the injection) from which a kind's disturbance is visible
 ONSET_FRAME = {"crc": None, "counter_freeze": 2, "counter_repeat": 2, "duplicate": 2}
+# the plausibility rules' inputs (hil.plausibility), in their units
+RULE_UNITS = {"wheel_speed": "km/h", "motor_speed": "rpm", "pedal_torque": "Nm",
+              "cadence": "rpm"}
 
 
 class _Row:
@@ -53,6 +58,7 @@ class _Row:
         self.onset_s: float | None = None
         if self.kind in ("drop", "delay") and last_tx_s is not None:
             self.onset_s = last_tx_s + timeout_s(icd, self.message)
+        self.rules = RuleTimer() if expectation.outcome == BY_RULE else None
         self.last_disturbed_s: float | None = None
         # the first valid frame after the last disturbed one (a drop: after the drop)
         self.first_valid_s: float | None = None
@@ -119,6 +125,17 @@ class _InjectionGate(Gate):
         self.fault_code = self.icd.fault_code_signal or ""
         self._code_name = {raw: name for name, raw in self.icd.fault_code_raw.items()}
         self.pedal_torque_nm = 0.0
+        # the rule inputs as the bench sent them (message -> [(signal, quantity, scale, off)])
+        self.sent: dict[str, float] = {}
+        self._rule_src: dict[str, list[tuple[str, str, float, float]]] = {}
+        for quantity, unit in RULE_UNITS.items():
+            path = self.icd.sensor_signals.get(quantity)
+            if path is not None:
+                message, signal = path.split(".", 1)
+                scale, offset = conversion(self.icd.sensor_units.get(quantity, unit), unit)
+                self._rule_src.setdefault(message, []).append((signal, quantity, scale, offset))
+        self.hmi_name = self.icd.hmi.name if self.icd.hmi is not None else None
+        self.fault_ack = 0  # the FaultAck the bench sent last
 
     def on_fault(self, rec: FaultRecord) -> None:
         if rec.event != "start":
@@ -145,6 +162,12 @@ class _InjectionGate(Gate):
                 if row.message == name:
                     row.tx(t)
             self._last_tx[name] = t
+            signals = rec.signals or {}
+            for signal, quantity, scale, offset in self._rule_src.get(name, ()):
+                if signal in signals and len(rec.data) == rec.dlc:
+                    self.sent[quantity] = float(signals[signal]) * scale + offset
+            if name == self.hmi_name and self.icd.fault_ack_signal in signals:
+                self.on_fault_ack(t, int(signals[self.icd.fault_ack_signal]))
         elif rec.arbitration_id == self.status_id:
             if self.open and rec.signals is not None and not rec.errors and t >= 0.0:
                 code = rec.signals.get(self.fault_code)
@@ -158,14 +181,43 @@ class _InjectionGate(Gate):
     def on_status(self, t_s: float, code: int) -> None:  # pragma: no cover - overridden
         pass
 
+    def on_fault_ack(self, t_s: float, ack: int) -> None:
+        self.fault_ack = ack
+
     def on_command(self, t_s: float, state: int, iq_a: float) -> None:  # pragma: no cover
         pass
 
     def on_period(self, rec: PeriodRecord) -> None:
         self.pedal_torque_nm = rec.pedal_torque_nm
         if self.open:
+            self._rules(self.ctx.period_start_s)
             self.decide(rec.seq, rec.sim_time_s, final=False)
             self.open = [r for r in self.open if not r.decided]
+
+    def _rules(self, t_s: float) -> None:
+        """"By rule" rows: the ICD 1.1 plausibility rules on the values sent (by ``t_s``, the
+        period's start, when its frames went out)."""
+        for row in self.open:
+            if row.rules is None:
+                continue
+            s = self.sent  # the timer runs on (fault_latch: when the cause went away)
+            fired = row.rules.update(t_s, s.get("wheel_speed", 0.0), s.get("motor_speed"),
+                                     s.get("pedal_torque"), s.get("cadence"))
+            if row.expectation.outcome != BY_RULE:
+                continue
+            if fired and t_s <= row.end_s + EPS_S:
+                rule = fired[0]
+                since = row.rules.since[rule]
+                assert since is not None
+                row.onset_s = since + HOLD_S[rule]  # faults.md: 1 s (3 s) into the state
+                row.expectation = Expectation(REACT, rule, latched=True,
+                                              why=f"by rule: {rule} held for more than "
+                                                  f"{HOLD_S[rule]:g} s on the values sent")
+                row.out.update(expected=REACT, expected_code=rule, why=row.expectation.why)
+            elif t_s > row.end_s + EPS_S:
+                row.expectation = Expectation(TOLERATE, why="by rule: no ICD 1.1 "
+                                              "plausibility rule held on the values sent")
+                row.out.update(expected=TOLERATE, why=row.expectation.why)
 
     def close(self, end: RunEnd) -> None:
         self.decide(end.seq, end.sim_time_s, final=True)
@@ -260,10 +312,13 @@ class FaultReaction(_InjectionGate):
             s = self._seen(row)
             out = row.out
             if row.expectation.outcome == BY_RULE:
-                if now_s >= row.end_s or final:
-                    self._undecided(seq, row, row.end_s, "expected by rule: the bench does not "
-                                    "evaluate the ICD 1.1 plausibility rules yet; give the "
-                                    "injection expect = react or tolerate")
+                if final:
+                    self._undecided(seq, row, now_s, "the run ended before the injection did")
+                continue
+            if row.expectation.outcome == TOLERATE:  # by rule, no rule held: the other gate's
+                row.decided = True
+                self.rows.remove(row)
+                self.other += 1
                 continue
             onset = row.onset_s
             if row.kind == "drop" and row.frames_in:
@@ -362,7 +417,7 @@ class FaultTolerance(_InjectionGate):
     name = "fault_tolerance"
     defaults: ClassVar[dict[str, float]] = {"after_s": AFTER_S}
     non_negative = frozenset({"after_s"})
-    wants = (TOLERATE,)
+    wants = (TOLERATE, BY_RULE)
     excuse_window_s = 0.05
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
@@ -404,6 +459,15 @@ class FaultTolerance(_InjectionGate):
 
     def decide(self, seq: int, now_s: float, *, final: bool) -> None:
         for row in self.open:
+            if row.expectation.outcome == BY_RULE:
+                if final:
+                    self._undecided(seq, row, now_s, "the run ended before the injection did")
+                continue
+            if row.expectation.outcome == REACT:  # by rule, a rule held: the other gate's
+                row.decided = True
+                self.rows.remove(row)
+                self.other += 1
+                continue
             problem = self._problem.get(id(row))
             if problem is not None:
                 row.out["first_problem_s"] = problem[0]
@@ -416,3 +480,124 @@ class FaultTolerance(_InjectionGate):
             elif final:
                 self._undecided(seq, row, now_s, "the run ended before the tolerance window "
                                 "did")
+
+
+class FaultLatch(_InjectionGate):
+    """Each latched fault (SIGNAL_INVALID, a plausibility rule that held): once the
+    controller reacted, no torque above no-load and no leaving FAULT until a valid FaultAck
+    (faults.md's ``fault_latch``, EN 15194 4.2.1), even once the cause is gone.
+
+    A FaultAck is valid (icd.md 1.1) at a rising edge of the ``FaultAck`` the bench sent
+    with the cause absent for at least 0.5 s (an invalid value: since the first valid frame
+    after the last invalid one; a rule: since its condition stopped holding, on the values
+    sent), Cadence 0 and PedalTorque below 5 Nm as sent. From ``response_s`` after the
+    reaction to the valid FaultAck, a period whose true motor torque (the plant's) is at or
+    above ``no_load_nm`` (legal.md's no-load level), or a command out of FAULT, is a FAIL.
+    Per row: the reaction, the FaultAcks ignored and the valid one, and the release (the
+    first command out of FAULT after it). A run that ends with the fault still latched
+    PASSes (held to the end). A row whose fault the controller never reacted to is
+    ``fault_reaction``'s FAIL, not judged here.
+    """
+
+    name = "fault_latch"
+    defaults: ClassVar[dict[str, float]] = {"response_s": 0.1, "no_load_nm": 0.5}
+    positive = frozenset({"no_load_nm"})
+    non_negative = frozenset({"response_s"})
+    wants = (REACT, BY_RULE)
+    excuse_window_s = 0.05
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._seen: dict[int, dict[str, Any]] = {}
+
+    def _s(self, row: _Row) -> dict[str, Any]:
+        return self._seen.setdefault(id(row), {"reaction_at_s": None, "ack_at_s": None,
+                                               "acks_ignored": 0, "release_at_s": None,
+                                               "problem": None})
+
+    def _latched(self, row: _Row) -> bool:
+        return row.expectation.outcome == REACT and row.expectation.latched
+
+    def _cause_absent_s(self, row: _Row, t_s: float) -> float:
+        if row.rules is not None:  # a plausibility rule
+            code = row.expectation.code
+            return row.rules.absent_for(code, t_s) if code in HOLD_S else 0.0
+        if row.first_valid_s is None or t_s < row.end_s - EPS_S:
+            return 0.0
+        return t_s - row.first_valid_s
+
+    def on_fault_ack(self, t_s: float, ack: int) -> None:
+        edge = ack == 1 and self.fault_ack == 0
+        super().on_fault_ack(t_s, ack)
+        if not edge:
+            return
+        for row in self.open:
+            s = self._s(row)
+            if not self._latched(row) or s["reaction_at_s"] is None or s["ack_at_s"] is not None:
+                continue
+            sent = self.sent
+            if (self._cause_absent_s(row, t_s) >= ACK_CAUSE_ABSENT_S - EPS_S
+                    and ack_allowed(sent.get("cadence", 0.0), sent.get("pedal_torque", 0.0))):
+                s["ack_at_s"] = t_s
+            else:
+                s["acks_ignored"] += 1
+
+    def on_command(self, t_s: float, state: int, iq_a: float) -> None:
+        for row in self.open:
+            if not self._latched(row) or row.onset_s is None or t_s < row.onset_s - EPS_S:
+                continue
+            s = self._s(row)
+            if s["reaction_at_s"] is None:
+                if state == ASSIST_FAULT and abs(iq_a) < IQ_ZERO_A:
+                    s["reaction_at_s"] = t_s
+            elif state != ASSIST_FAULT:
+                if s["ack_at_s"] is None:
+                    if s["problem"] is None:
+                        s["problem"] = (t_s, "left FAULT before a valid FaultAck")
+                elif s["release_at_s"] is None:
+                    s["release_at_s"] = t_s
+
+    def on_period(self, rec: PeriodRecord) -> None:
+        for row in self.open:
+            s = self._s(row)
+            react = s["reaction_at_s"]
+            if (self._latched(row) and react is not None and s["ack_at_s"] is None
+                    and s["problem"] is None
+                    and rec.sim_time_s > react + self.th["response_s"] + EPS_S
+                    and abs(rec.motor_torque_nm) >= self.th["no_load_nm"]):
+                s["problem"] = (rec.sim_time_s, f"motor torque {rec.motor_torque_nm:.2f} Nm "
+                                "(above no-load) before a valid FaultAck")
+        super().on_period(rec)
+
+    def decide(self, seq: int, now_s: float, *, final: bool) -> None:
+        for row in self.open:
+            outcome = row.expectation.outcome
+            if outcome == BY_RULE:
+                if final:
+                    self._undecided(seq, row, now_s, "the run ended before the injection did")
+                continue
+            if not self._latched(row):  # not a latched fault: not this gate's
+                row.decided = True
+                self.rows.remove(row)
+                self.other += 1
+                continue
+            s = self._s(row)
+            row.out.update(reaction_at_s=s["reaction_at_s"], ack_at_s=s["ack_at_s"],
+                           acks_ignored=s["acks_ignored"])
+            if s["problem"] is not None:
+                self._fail(seq, row, s["problem"][0], s["problem"][1],
+                           self.excuse_window_s or 0.0)
+            elif s["ack_at_s"] is not None:
+                if s["release_at_s"] is not None:
+                    row.out["release_s"] = s["release_at_s"] - s["ack_at_s"]
+                    self._pass(seq, row, s["release_at_s"])
+                elif final:
+                    self._pass(seq, row, now_s)
+            elif final:
+                if s["reaction_at_s"] is None:
+                    row.decided = True
+                    row.out["verdict"] = "NOT_JUDGED"
+                    row.out["problem"] = "no latched reaction (fault_reaction judges that)"
+                else:
+                    row.out["held_to_the_end"] = True
+                    self._pass(seq, row, now_s)

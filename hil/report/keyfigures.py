@@ -33,6 +33,8 @@ REQUIREMENTS: dict[str, str] = {
                       "only after the valid frames it owes.",
     "fault_tolerance": "Each injected disturbance owed tolerance leaves the controller "
                        "assisting: no FAULT, no FaultCode.",
+    "fault_latch": "A latched fault (invalid value, implausible sensor) holds the drive at "
+                   "no-load until the rider acknowledges it, even once the cause is gone.",
     "e2e_integrity": "Every controller frame carries a good CRC, a fresh counter and the right "
                      "length.",
     "command_timing": "The controller answers every control period, on time.",
@@ -149,6 +151,8 @@ _KEYS: dict[str, Callable[[Mapping[str, Any], Mapping[str, Any]], KeyLine | None
         "ms", 1e3),
     "fault_tolerance": lambda f, th: _line(
         "injections not tolerated", _num(f, "failed_injections"), "<=", 0.0),
+    "fault_latch": lambda f, th: _line(
+        "latched faults released early", _num(f, "failed_injections"), "<=", 0.0),
     "e2e_integrity": _e2e,
     "command_timing": _timing,
     "energy_audit": lambda f, th: _line("closure error", _num(f, "closure_error_pct"), "<=",
