@@ -356,3 +356,52 @@ def test_a_stuck_wheel_speed_is_judged_by_the_speed_rule() -> None:
     bad = _latched_run(("no-plausibility",), stuck, offset)
     assert str(bad["fault_reaction"].verdict) == "FAIL"
     assert str(bad["fault_tolerance"].verdict) == "PASS"
+
+
+E2E = ("crc BENCH_Wheel 15", "counter_freeze BENCH_Pedal 30", "counter_repeat BENCH_Motor 45",
+       "counter_skip BENCH_Wheel 60", "dlc BENCH_Pedal 75", "duplicate BENCH_Motor 90",
+       "crc BENCH_Pedal 105", "crc BENCH_Motor 195")
+TIMEOUTS = ("drop BENCH_Wheel 120", "delay BENCH_Wheel 165", "drop BENCH_HMI 172",
+            "drop BENCH_Pedal 215")
+
+
+@pytest.mark.sealed
+@pytest.mark.heavy
+@pytest.mark.parametrize(("variant", "failing"), [
+    ("", {}),
+    # the every-3rd-frame crc is caught anyway: the frame after each bad one shows the
+    # counter jump the bad frame left (the codec takes no counter from it), 10 ms later
+    ("ignores-crc", {"fault_reaction": ["crc BENCH_Wheel 15", "crc BENCH_Motor 195"]}),
+    ("ignores-counter", {"fault_reaction": [
+        "counter_freeze BENCH_Pedal 30", "counter_repeat BENCH_Motor 45",
+        "counter_skip BENCH_Wheel 60", "duplicate BENCH_Motor 90"]}),
+    ("overreacts", {"fault_tolerance": ["drop BENCH_Motor 135", "delay BENCH_Pedal 180"]}),
+    ("recovers-early", {"fault_reaction": sorted(E2E + TIMEOUTS,
+                                                 key=lambda r: float(r.split()[-1]))}),
+    ("ignore-sensor-timeout", {"fault_reaction": list(TIMEOUTS)}),
+    ("no-plausibility", {"fault_reaction": ["signal_value BENCH_Wheel.WheelSpeed 225"]}),
+    ("no-latch", {"fault_latch": ["signal_value BENCH_Wheel.WheelSpeed 225"]}),
+])
+def test_fault_matrix_passes_the_reference_and_fails_each_variant_on_its_class(
+        tmp_path: Path, variant: str, failing: dict[str, list[str]]) -> None:
+    """scenarios/fault_matrix.toml, sealed LOCKSTEP, the real controller process."""
+    controller = "hil-controller" + (f" --fault {variant}" if variant else "")
+    argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario", "fault_matrix",
+            "--controller", controller, "--interface", "udp_multicast", "--channel",
+            "239.74.163.13", "--time-mode", "lockstep", "--out", str(tmp_path / "o"),
+            "--quiet", "--no-report"]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=600,
+                          stdin=subprocess.DEVNULL)
+    summary_path = tmp_path / "o" / "summary.json"
+    assert summary_path.exists(), proc.stdout + proc.stderr
+    s = json.loads(summary_path.read_text())
+    got: dict[str, list[str]] = {}
+    for gate in ("fault_reaction", "fault_tolerance", "fault_latch"):
+        for r in s["gates"][gate]["figures"]["injections"]:
+            if r["verdict"] == "FAIL":
+                got.setdefault(gate, []).append(f"{r['kind']} {r['target']} {r['start_s']:g}")
+    assert got == failing
+    assert {g for g, r in s["gates"].items() if r["verdict"] == "FAIL"} == set(failing)
+    assert s["verdict"] == ("FAIL" if failing else "PASS")
+    assert len(s["gates"]["fault_reaction"]["figures"]["injections"]) == 13
+    assert len(s["gates"]["fault_tolerance"]["figures"]["injections"]) == 8
