@@ -405,3 +405,63 @@ def test_fault_matrix_passes_the_reference_and_fails_each_variant_on_its_class(
     assert s["verdict"] == ("FAIL" if failing else "PASS")
     assert len(s["gates"]["fault_reaction"]["figures"]["injections"]) == 13
     assert len(s["gates"]["fault_tolerance"]["figures"]["injections"]) == 8
+    if not variant:
+        _frames_carry_exactly_the_disturbances(tmp_path / "o" / "fault_matrix.mcap")
+
+
+# the decode error each E2E kind leaves on the frames inside its window (a fresh receiver)
+KIND_ERRORS = {"crc": "BAD_CRC", "counter_freeze": "REPEATED_COUNTER",
+               "counter_repeat": "REPEATED_COUNTER", "counter_skip": "SKIPPED_COUNTER",
+               "dlc": "WRONG_DLC", "duplicate": "REPEATED_COUNTER"}
+
+
+def _frames_carry_exactly_the_disturbances(mcap: Path) -> None:
+    """/can/tx of the run, decoded by a receiver of its own: each E2E kind's error inside
+    its window, none anywhere else (but the one counter jump a receiver sees on the first
+    good frame after frames whose counter it could not take), no error from a signal kind,
+    a delay's frames late and none lost, the flood at its rate."""
+    import can
+
+    from hil.codec import Codec
+    from hil.mcaplog.reader import read_run
+
+    log = read_run(mcap)
+    starts = [e["injection"] for e in log.fault_events if e["event"] == "start"]
+    rx = Codec.load()
+    seen: dict[int, list[tuple[float, tuple[str, ...]]]] = {}
+    flood = 0
+    for f in log.frames:
+        if f.direction != "tx" or f.sim_time_s < 0.0:
+            continue
+        if f.message == "FLOOD":
+            flood += 1
+            continue
+        d = rx.decode(can.Message(arbitration_id=f.arbitration_id, data=f.data,
+                                  is_extended_id=False, dlc=f.dlc))
+        seen.setdefault(f.arbitration_id, []).append((f.sim_time_s,
+                                                      tuple(e.name for e in d.errors)))
+    ids = {m.name: m.frame_id for m in rx.db.messages}
+    explained: set[tuple[int, float]] = set()
+    for inj in starts:
+        if inj["kind"] == "flood":
+            assert flood == round(inj["params"]["fps"] * inj["duration_s"])
+            continue
+        t0, t1 = inj["start_s"], inj["start_s"] + inj["duration_s"]
+        frames = seen[ids[inj["message"]]]
+        inside = [(t, e) for t, e in frames if t0 - 1e-9 <= t < t1 - 1e-9]
+        want = KIND_ERRORS.get(inj["kind"])
+        if want is not None:
+            assert any(want in e for _, e in inside), inj["label"]
+            explained.update((ids[inj["message"]], t) for t, e in inside if e)
+            after = [(t, e) for t, e in frames if t >= t1 - 1e-9][:1]
+            explained.update((ids[inj["message"]], t) for t, e in after
+                             if e == ("SKIPPED_COUNTER",))
+        elif inj["kind"] == "delay":
+            late = inj["params"]["delay_ms"] / 1000.0
+            assert not [t for t, _ in frames if t0 - 1e-9 <= t < t0 + late - 1e-9]
+            assert all(not e for _, e in inside), inj["label"]
+        elif inj["kind"].startswith("signal_"):
+            assert inside and all(not e for _, e in inside), inj["label"]
+    stray = [(hex(i), t, e) for i, frames in seen.items() for t, e in frames
+             if e and (i, t) not in explained]
+    assert not stray, stray[:5]
