@@ -5,12 +5,15 @@ with one ``crc``, one ``drop`` and one ``flood`` while ``candump -L vcan0`` reco
 bus; what candump saw is exactly what the bench says it sent (``/can/tx`` in the MCAP):
 30 frames of ``BENCH_Wheel`` with a bad CRC and every other one good, 20 frames of
 ``BENCH_Pedal`` missing, 4000 flood frames of ID 0x001 carrying their running number.
-Marked ``vcan`` (``scripts/with-vcan``).
+Two fault variants of the controller fail there on exactly their injection:
+``ignores-crc`` on the ``crc``, ``ignore-sensor-timeout`` on the ``drop``. Marked ``vcan``
+(``scripts/with-vcan``).
 """
 
 from __future__ import annotations
 
 import re
+import subprocess
 from pathlib import Path
 
 import can
@@ -61,3 +64,18 @@ def test_crc_drop_and_flood_over_vcan_match_candump(tmp_path: Path) -> None:
     flood = dumped[0x001]
     assert len(flood) == 4000  # 2000 fps for 2 s of sim time
     assert [int.from_bytes(d, "little") for d in flood] == list(range(4000))
+
+
+@pytest.mark.parametrize(("variant", "failing"), [
+    ("ignores-crc", "crc BENCH_Wheel"), ("ignore-sensor-timeout", "drop BENCH_Pedal")])
+def test_a_variant_fails_exactly_its_injection_over_vcan(tmp_path: Path, variant: str,
+                                                         failing: str) -> None:
+    proc = subprocess.run(run_argv(str(FILES / "faults_vcan.toml"), tmp_path, fault=variant),
+                          capture_output=True, text=True, timeout=1800)
+    assert (tmp_path / "summary.json").exists(), proc.stdout + proc.stderr
+    s = summary(tmp_path)
+    assert s["verdict"] == "FAIL"
+    failed = [f"{r['kind']} {r['target']}" for g in ("fault_reaction", "fault_tolerance")
+              for r in s["gates"][g]["figures"]["injections"] if r["verdict"] == "FAIL"]
+    assert failed == [failing]
+    assert {g for g, r in s["gates"].items() if r["verdict"] == "FAIL"} == {"fault_reaction"}
