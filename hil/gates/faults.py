@@ -226,6 +226,25 @@ class _InjectionGate(Gate):
     def decide(self, seq: int, now_s: float, *, final: bool) -> None:  # pragma: no cover
         pass
 
+    def judges(self, row: _Row) -> bool:
+        """Whether ``row``, its expectation settled, is this gate's to judge."""
+        return row.expectation.outcome in self.wants
+
+    def _not_now(self, seq: int, row: _Row, now_s: float, *, final: bool) -> bool:
+        """True when ``row`` is not for this gate to decide now: still "by rule" (no rule
+        has held yet; INCONCLUSIVE if the run ended so), or settled as the other gate's
+        (handed over: out of this gate's rows)."""
+        if row.expectation.outcome == BY_RULE:
+            if final:
+                self._undecided(seq, row, now_s, "the run ended before the injection did")
+            return True
+        if not self.judges(row):
+            row.decided = True
+            self.rows.remove(row)
+            self.other += 1
+            return True
+        return False
+
     def _pass(self, seq: int, row: _Row, t_s: float) -> None:
         row.decided = True
         row.out["verdict"] = "PASS"
@@ -309,17 +328,10 @@ class FaultReaction(_InjectionGate):
     def decide(self, seq: int, now_s: float, *, final: bool) -> None:
         th = self.th
         for row in self.open:
+            if self._not_now(seq, row, now_s, final=final):
+                continue
             s = self._seen(row)
             out = row.out
-            if row.expectation.outcome == BY_RULE:
-                if final:
-                    self._undecided(seq, row, now_s, "the run ended before the injection did")
-                continue
-            if row.expectation.outcome == TOLERATE:  # by rule, no rule held: the other gate's
-                row.decided = True
-                self.rows.remove(row)
-                self.other += 1
-                continue
             onset = row.onset_s
             if row.kind == "drop" and row.frames_in:
                 if now_s >= row.end_s or final:
@@ -459,14 +471,7 @@ class FaultTolerance(_InjectionGate):
 
     def decide(self, seq: int, now_s: float, *, final: bool) -> None:
         for row in self.open:
-            if row.expectation.outcome == BY_RULE:
-                if final:
-                    self._undecided(seq, row, now_s, "the run ended before the injection did")
-                continue
-            if row.expectation.outcome == REACT:  # by rule, a rule held: the other gate's
-                row.decided = True
-                self.rows.remove(row)
-                self.other += 1
+            if self._not_now(seq, row, now_s, final=final):
                 continue
             problem = self._problem.get(id(row))
             if problem is not None:
@@ -517,6 +522,9 @@ class FaultLatch(_InjectionGate):
 
     def _latched(self, row: _Row) -> bool:
         return row.expectation.outcome == REACT and row.expectation.latched
+
+    def judges(self, row: _Row) -> bool:
+        return self._latched(row)
 
     def _cause_absent_s(self, row: _Row, t_s: float) -> float:
         if row.rules is not None:  # a plausibility rule
@@ -571,15 +579,7 @@ class FaultLatch(_InjectionGate):
 
     def decide(self, seq: int, now_s: float, *, final: bool) -> None:
         for row in self.open:
-            outcome = row.expectation.outcome
-            if outcome == BY_RULE:
-                if final:
-                    self._undecided(seq, row, now_s, "the run ended before the injection did")
-                continue
-            if not self._latched(row):  # not a latched fault: not this gate's
-                row.decided = True
-                self.rows.remove(row)
-                self.other += 1
+            if self._not_now(seq, row, now_s, final=final):
                 continue
             s = self._s(row)
             row.out.update(reaction_at_s=s["reaction_at_s"], ack_at_s=s["ack_at_s"],
