@@ -218,6 +218,7 @@ def run_bench(opts: BenchOptions) -> BenchResult:
             ambient_temp_k=sc.ambient_temp_k, wind_mps=sc.wind_mps,
             target_speed_mps=sc.rider.target_speed_kmh / 3.6 if sc.rider.enabled else 0.0,
             injections=sc.dropouts, hmi=sc.hmi, state_every=state_every, faults=sc.faults,
+            events=sc.events,
             start_timeout_s=opts.start_timeout_s, stop_on_fail=opts.stop_on_fail,
             spin_ns=spin_ns,
             # paced runs hand small batches over every period, in its quiet middle tick

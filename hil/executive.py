@@ -56,6 +56,7 @@ from hil.pacers.lockstep import LockstepPacer
 from hil.pacers.realtime import RealtimePacer, ScaledPacer
 from hil.recorder import GateFeed, PeriodColumns, Recorder, RecordSink, period_record
 from hil.records import FrameRecord, Injection, PeriodRecord, RunEnd
+from hil.timeline import Event, Timeline
 from hil.transmit import Prepared, Transmitter
 from hil.txschedule import ClockSignals, Schedule, SignalMapper
 
@@ -88,6 +89,7 @@ class ExecConfig:
     hmi: HmiState = field(default_factory=HmiState)  # what the rider's HMI says at the start
     state_every: int = 1  # log every n-th period's plant record (the gates get them all)
     faults: tuple[FaultInjection, ...] = ()  # the bench's own frames disturbed (hil.inject)
+    events: tuple[Event, ...] = ()  # the rider's timeline (hil.timeline)
 
 
 @dataclass
@@ -170,6 +172,12 @@ class Executive:
         self.stop_requested = False
         self.stop_reason = "completed"
         self._row = np.asarray(initial_row, dtype=np.float64)
+        # the plant inputs the pacer steps with; the timeline's events change the rider's
+        self.plant_inputs = PlantInputs(config.ambient_temp_k, config.wind_mps,
+                                        config.target_speed_mps)
+        self.timeline = Timeline(config.events, config.hmi,
+                                 pedalling=config.target_speed_mps > 0.0)
+        self._position_col = stepper.index.get("position_m")
         self._period_ticks = round(self.schedule.control_period_ms / self.schedule.tick_ms)
         self._sim_ms = 0
         self.idle_ms = 0
@@ -220,12 +228,25 @@ class Executive:
         ``row``: the plant outputs the sensor frames carry (None: the latest period's).
         """
         running = self.recorder.running
+        if running and self.cfg.events:
+            self._apply_events(self._row if row is None else row)
         prepared = self.transmitter.prepare(run_state, self._sim_ms if running else self.idle_ms,
                                             self._sim_ms, self._row if row is None else row,
                                             running)
         if running:  # withheld on purpose (a drop-out, a fault's drop): not a bench fault
             self._period_suppressed = self.transmitter.withheld(self._sim_time_s())
         return prepared
+
+    def _apply_events(self, row: np.ndarray) -> None:
+        """The timeline's events due now: the rider's pedalling and the HMI frame."""
+        position = float(row[self._position_col]) if self._position_col is not None else 0.0
+        t_s = self._sim_time_s()
+        for event in self.timeline.due(t_s, position):
+            self.plant_inputs.target_speed_mps = (
+                self.cfg.target_speed_mps if self.timeline.pedalling else 0.0)
+            self.transmitter.hmi_state = self.timeline.hmi
+            log.info("event at %.3f s: %s", t_s, event.label())
+            self.sink.write_log(t_s, logging.INFO, "hil.timeline", f"event: {event.label()}")
 
     def reprepare(self, prepared: list[Prepared], row: np.ndarray) -> list[Prepared]:
         return self.transmitter.reprepare(prepared, row)
@@ -352,7 +373,7 @@ class Executive:
 
     def _make_pacer(self) -> LockstepPacer | RealtimePacer:
         cfg = self.cfg
-        inputs = PlantInputs(cfg.ambient_temp_k, cfg.wind_mps, cfg.target_speed_mps)
+        inputs = self.plant_inputs
         if cfg.time_mode == "LOCKSTEP":
             return LockstepPacer(
                 self, cast(PeriodStepper, self.stepper), inputs,  # checked in __init__

@@ -47,6 +47,11 @@ Example::
     fault_ack = 0
     brake_lever = 0
 
+    [[event]]                    # the rider's timeline (hil/timeline.py)
+    kind = "stop_pedalling"      # stop_pedalling, resume_pedalling, hmi
+    at_s = 30.0                  # or at_m (distance travelled)
+    # an hmi event sets fields: fault_ack = 1, assist_level = "ECO", system_enable = 0 ...
+
     [[fault]]                    # the bench disturbs its own frames (docs/faults.md)
     kind = "crc"
     message = "BENCH_Motor"
@@ -74,6 +79,8 @@ from hil.icdmap import ASSIST_LEVELS, PROFILES
 from hil.inject.spec import FaultInjection, InjectionError, from_table
 from hil.records import Injection
 from hil.resources import scenario_dir
+from hil.timeline import Event
+from hil.timeline import from_table as event_from_table
 from hil.units import ZERO_C_K
 
 TIME_MODES = ("realtime", "scaled", "lockstep")
@@ -118,6 +125,7 @@ class Scenario:
     hmi: HmiState = field(default_factory=HmiState)  # the rider's HMI at the start
     log_state_hz: float | None = None  # [log] state_hz: plant state logged at this rate
     faults: tuple[FaultInjection, ...] = ()  # [[fault]]: the bench's frames disturbed
+    events: tuple[Event, ...] = ()  # [[event]]: the rider's timeline (hil.timeline)
 
 
 def resolve(name_or_path: str) -> Path:
@@ -327,6 +335,13 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
                                 f"run ({duration_s:g} s)")
         faults.append(fault)
 
+    top.seen.add("event")
+    raw_events = data.get("event", [])
+    if not isinstance(raw_events, list):
+        raise ScenarioError(spath, "event", "must be an array of tables ([[event]])")
+    events = tuple(event_from_table(spath, f"event[{i}]", e, duration_s)
+                   for i, e in enumerate(raw_events))
+
     profile = top.get("profile", str, "EU")
     if profile not in PROFILES:
         raise ScenarioError(spath, "profile", f"must be one of {', '.join(PROFILES)}, "
@@ -350,7 +365,7 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
         initial_case_temp_k=case_c + ZERO_C_K, initial_speed_kmh=speed_kmh,
         required_gates=tuple(req), thresholds=thresholds, dropouts=tuple(dropouts),
         profile=profile, hmi=hmi, log_state_hz=None if math.isinf(state_hz) else state_hz,
-        faults=tuple(faults),
+        faults=tuple(faults), events=events,
     )
 
 

@@ -1,8 +1,10 @@
 """Rider: pedals toward a target speed within a W'-balance power budget (Skiba 2012).
 
-Equations and symbols: :class:`plant.params.RiderParams`. The crank is tied to
-the wheel by the chain (no freewheel), so the crank speed is the wheel speed
-divided by the chain ratio and the rider only ever pushes (torque >= 0).
+Equations and symbols: :class:`plant.params.RiderParams`. While the rider pedals
+(target speed > 0) the crank is tied to the wheel by the chain, so the crank speed is
+the wheel speed divided by the chain ratio and the rider only ever pushes (torque >= 0);
+not pedalling, the rider gives no torque and the crank stands on its freewheel (the
+step's cadence output is 0).
 """
 
 from __future__ import annotations

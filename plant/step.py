@@ -315,7 +315,9 @@ def _outputs(params: PlantParams, s: PlantState, drive: Drive, aux: Aux, acc: _C
         distance_m=s.distance_m,
         pedal_torque_nm=aux.pedal_torque_nm,
         rider_power_w=aux.rider_power_w,
-        cadence_rpm=aux.crank_speed_rad_s * RAD_S_TO_RPM,
+        # not pedalling, the crank stands on its freewheel (plant.md's rider row)
+        cadence_rpm=jnp.where(drive.target_speed_mps > 0.0,
+                              aux.crank_speed_rad_s * RAD_S_TO_RPM, 0.0),
         w_prime_j=s.w_prime_j,
         motor_speed_rpm=aux.motor_speed_rad_s * RAD_S_TO_RPM,
         iq_a=s.iq_a,

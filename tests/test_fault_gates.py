@@ -380,7 +380,8 @@ TIMEOUTS = ("drop BENCH_Wheel 120", "delay BENCH_Wheel 165", "drop BENCH_HMI 172
                                                  key=lambda r: float(r.split()[-1]))}),
     ("ignore-sensor-timeout", {"fault_reaction": list(TIMEOUTS)}),
     ("no-plausibility", {"fault_reaction": ["signal_value BENCH_Wheel.WheelSpeed 225"]}),
-    ("no-latch", {"fault_latch": ["signal_value BENCH_Wheel.WheelSpeed 225"]}),
+    ("no-latch", {"fault_latch": ["signal_value BENCH_Wheel.WheelSpeed 225",
+                                  "signal_invalid BENCH_Wheel.WheelSpeed 233"]}),
 ])
 def test_fault_matrix_passes_the_reference_and_fails_each_variant_on_its_class(
         tmp_path: Path, variant: str, failing: dict[str, list[str]]) -> None:
@@ -403,21 +404,26 @@ def test_fault_matrix_passes_the_reference_and_fails_each_variant_on_its_class(
     assert got == failing
     assert {g for g, r in s["gates"].items() if r["verdict"] == "FAIL"} == set(failing)
     assert s["verdict"] == ("FAIL" if failing else "PASS")
-    assert len(s["gates"]["fault_reaction"]["figures"]["injections"]) == 13
+    assert len(s["gates"]["fault_reaction"]["figures"]["injections"]) == 14
     assert len(s["gates"]["fault_tolerance"]["figures"]["injections"]) == 8
     if not variant:
         _frames_carry_exactly_the_disturbances(tmp_path / "o" / "fault_matrix.mcap")
+        latch = s["gates"]["fault_latch"]["figures"]["injections"]
+        assert [(r["kind"], r["ack_at_s"]) for r in latch] == [("signal_value", 229.5),
+                                                               ("signal_invalid", 235.0)]
+        assert all(0.0 <= r["release_s"] <= 0.02 for r in latch), latch
 
 
 # the decode error each E2E kind leaves on the frames inside its window (a fresh receiver)
 KIND_ERRORS = {"crc": "BAD_CRC", "counter_freeze": "REPEATED_COUNTER",
                "counter_repeat": "REPEATED_COUNTER", "counter_skip": "SKIPPED_COUNTER",
-               "dlc": "WRONG_DLC", "duplicate": "REPEATED_COUNTER"}
+               "dlc": "WRONG_DLC", "duplicate": "REPEATED_COUNTER",
+               "signal_invalid": "OUT_OF_RANGE"}  # E2E valid: the reserved raw value
 
 
 def _frames_carry_exactly_the_disturbances(mcap: Path) -> None:
-    """/can/tx of the run, decoded by a receiver of its own: each E2E kind's error inside
-    its window, none anywhere else (but the one counter jump a receiver sees on the first
+    """/can/tx of the run, decoded by a receiver of its own: each E2E kind's error (and an
+    invalid value's out-of-range reading) inside its window, none anywhere else (but the one counter jump a receiver sees on the first
     good frame after frames whose counter it could not take), no error from a signal kind,
     a delay's frames late and none lost, the flood at its rate."""
     import can

@@ -175,3 +175,14 @@ def test_cadence_follows_the_wheel_and_pulses_count_revolutions() -> None:
     assert float(out.wheel_pulse_count) == math.floor(revolutions)
     assert float(out.wheel_pulse_count) >= 1.0
     assert float(out.motor_speed_rpm) == pytest.approx(wheel_rpm * 2.5, rel=1e-12)
+
+
+def test_not_pedalling_the_crank_stands_on_its_freewheel() -> None:
+    """Target speed 0: no crank torque, no rider power, cadence 0 while the wheel turns."""
+    params = default_params(Route.constant(0.0))
+    _, outs = run_ticks(params, initial_state(params, speed_mps=5.0), 50,
+                        TickInputs(0.0, AMBIENT_K, 0.0, 0.0))
+    out = outs[-1]
+    assert float(out.speed_mps) > 4.0
+    assert float(out.cadence_rpm) == 0.0
+    assert float(out.pedal_torque_nm) == 0.0 and float(out.rider_power_w) == 0.0

@@ -1,12 +1,16 @@
-"""``fault_reaction`` and ``fault_tolerance``: the controller's answer to each fault injection.
+"""``fault_reaction``, ``fault_tolerance``, ``fault_latch``: the controller's answer to each
+fault injection (faults.md; docs/faults.md says it for users).
 
-Both gates are fed the injections' starts and ends (:class:`~hil.records.FaultRecord`,
+The gates are fed the injections' starts and ends (:class:`~hil.records.FaultRecord`,
 in ``seq`` order with the frames), the bench's transmissions of every sensor message
 and the controller's commands and status frames. What each injection is owed comes
 from :func:`hil.inject.expect.default_expectation` (``faults.md``'s defaults on the
-run's binding, or the injection's ``expect``); ``fault_reaction`` takes the
-injections owed a reaction, ``fault_tolerance`` those owed tolerance. A row per
-injection, in ``figures["injections"]``.
+run's binding, or the injection's ``expect``): ``fault_reaction`` judges the injections
+owed a reaction, ``fault_tolerance`` those owed tolerance, ``fault_latch`` the release of
+the latched ones. An injection owed "by rule" is followed by all three until the ICD 1.1
+plausibility rules, evaluated on the values the bench sent (:mod:`hil.plausibility`),
+settle it: a rule that held makes it a latched reaction, none by its end tolerance; the
+gates it is not for then hand it over. A row per injection, in ``figures["injections"]``.
 
 When the reaction's clock starts (``faults.md``), from the frames the bench sent:
 
@@ -14,13 +18,15 @@ When the reaction's clock starts (``faults.md``), from the frames the bench sent
   sent (``crc``: the ``every``-th frame of the injection; ``counter_freeze``: the
   second, the first carries its own counter; ``counter_repeat`` and ``duplicate``:
   the second copy; ``counter_skip``, ``dlc``, the signal kinds: the first);
-- a ``drop``: the message's timeout (:func:`hil.inject.expect.timeout_s`, 50 ms for
-  a 10 ms sensor frame, 100 ms for ``BENCH_HMI``) after its last frame sent before
-  the injection.
+- a ``drop`` or ``delay``: the message's timeout (:func:`hil.inject.expect.timeout_s`,
+  50 ms for a 10 ms sensor frame, 100 ms for ``BENCH_HMI``) after its last frame sent
+  before the injection;
+- a plausibility rule: 1 s (speed) or 3 s (torque) into the implausible state.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any, ClassVar
 
 from hil.gates.base import Gate
@@ -40,6 +46,7 @@ ONSET_FRAME = {"crc": None, "counter_freeze": 2, "counter_repeat": 2, "duplicate
 # the plausibility rules' inputs (hil.plausibility), in their units
 RULE_UNITS = {"wheel_speed": "km/h", "motor_speed": "rpm", "pedal_torque": "Nm",
               "cadence": "rpm"}
+RECENT_COMMANDS = 8  # commands kept for a rule found at the period's record (> 1 period)
 
 
 class _Row:
@@ -97,7 +104,7 @@ class _Row:
         if self.start_s - EPS_S <= t_s < self.end_s - EPS_S:
             self.frames_in += 1
             if self.kind != "drop" and self.disturbs(self.frames_in):
-                if self.onset_s is None:
+                if self.onset_s is None and self.rules is None:  # a rule sets its own
                     self.onset_s = t_s
                 self.last_disturbed_s = t_s
                 self.first_valid_s = None
@@ -135,6 +142,9 @@ class _InjectionGate(Gate):
                 scale, offset = conversion(self.icd.sensor_units.get(quantity, unit), unit)
                 self._rule_src.setdefault(message, []).append((signal, quantity, scale, offset))
         self.hmi_name = self.icd.hmi.name if self.icd.hmi is not None else None
+        # the latest commands: a rule found to have held at the period's record is judged
+        # from its onset, so the commands since go to its row again
+        self._recent: deque[tuple[float, int, float]] = deque(maxlen=RECENT_COMMANDS)
         self.fault_ack = 0  # the FaultAck the bench sent last
 
     def on_fault(self, rec: FaultRecord) -> None:
@@ -184,8 +194,13 @@ class _InjectionGate(Gate):
     def on_fault_ack(self, t_s: float, ack: int) -> None:
         self.fault_ack = ack
 
-    def on_command(self, t_s: float, state: int, iq_a: float) -> None:  # pragma: no cover
-        pass
+    def on_command(self, t_s: float, state: int, iq_a: float) -> None:
+        self._recent.append((t_s, state, iq_a))
+        for row in self.open:
+            self.command(row, t_s, state, iq_a)
+
+    def command(self, row: _Row, t_s: float, state: int, iq_a: float) -> None:
+        """One valid command, for one open row (the gates' own reading of it)."""
 
     def on_period(self, rec: PeriodRecord) -> None:
         self.pedal_torque_nm = rec.pedal_torque_nm
@@ -214,6 +229,9 @@ class _InjectionGate(Gate):
                                               why=f"by rule: {rule} held for more than "
                                                   f"{HOLD_S[rule]:g} s on the values sent")
                 row.out.update(expected=REACT, expected_code=rule, why=row.expectation.why)
+                for command in self._recent:  # those since the onset, seen before it was
+                    if command[0] >= row.onset_s - EPS_S:
+                        self.command(row, *command)
             elif t_s > row.end_s + EPS_S:
                 row.expectation = Expectation(TOLERATE, why="by rule: no ICD 1.1 "
                                               "plausibility rule held on the values sent")
@@ -314,16 +332,15 @@ class FaultReaction(_InjectionGate):
                 if want is None or code == want:
                     s["code_at_s"] = t_s
 
-    def on_command(self, t_s: float, state: int, iq_a: float) -> None:
-        for row in self.open:
-            s = self._seen(row)
-            if row.onset_s is None or t_s < row.onset_s - EPS_S:
-                continue
-            if s["reaction_at_s"] is None:
-                if state == ASSIST_FAULT and abs(iq_a) < IQ_ZERO_A:
-                    s["reaction_at_s"] = t_s
-            elif s["return_at_s"] is None and state != ASSIST_FAULT:
-                s["return_at_s"] = t_s
+    def command(self, row: _Row, t_s: float, state: int, iq_a: float) -> None:
+        s = self._seen(row)
+        if row.onset_s is None or t_s < row.onset_s - EPS_S:
+            return
+        if s["reaction_at_s"] is None:
+            if state == ASSIST_FAULT and abs(iq_a) < IQ_ZERO_A:
+                s["reaction_at_s"] = t_s
+        elif s["return_at_s"] is None and state != ASSIST_FAULT:
+            s["return_at_s"] = t_s
 
     def decide(self, seq: int, now_s: float, *, final: bool) -> None:
         th = self.th
@@ -458,16 +475,18 @@ class FaultTolerance(_InjectionGate):
                 self._note(row, t_s, f"FaultCode {code} in MCU_Status")
 
     def on_command(self, t_s: float, state: int, iq_a: float) -> None:
-        for row in self.open:
-            if not self._in_window(row, t_s):
-                continue
-            if state == ASSIST_FAULT:
-                self._note(row, t_s, "AssistState FAULT")
-            elif (abs(iq_a) < IQ_ZERO_A and state not in (ASSIST_CUTOFF, ASSIST_DERATE)
-                  and self.pedal_torque_nm > PEDALLING_NM and self._before.get(id(row))):
-                self._note(row, t_s, f"assist interrupted (IqRequest 0 with the rider "
-                           f"pushing {self.pedal_torque_nm:.1f} Nm)")
+        super().on_command(t_s, state, iq_a)
         self._assisting = abs(iq_a) >= IQ_ZERO_A
+
+    def command(self, row: _Row, t_s: float, state: int, iq_a: float) -> None:
+        if not self._in_window(row, t_s):
+            return
+        if state == ASSIST_FAULT:
+            self._note(row, t_s, "AssistState FAULT")
+        elif (abs(iq_a) < IQ_ZERO_A and state not in (ASSIST_CUTOFF, ASSIST_DERATE)
+              and self.pedal_torque_nm > PEDALLING_NM and self._before.get(id(row))):
+            self._note(row, t_s, f"assist interrupted (IqRequest 0 with the rider "
+                       f"pushing {self.pedal_torque_nm:.1f} Nm)")
 
     def decide(self, seq: int, now_s: float, *, final: bool) -> None:
         for row in self.open:
@@ -550,20 +569,19 @@ class FaultLatch(_InjectionGate):
             else:
                 s["acks_ignored"] += 1
 
-    def on_command(self, t_s: float, state: int, iq_a: float) -> None:
-        for row in self.open:
-            if not self._latched(row) or row.onset_s is None or t_s < row.onset_s - EPS_S:
-                continue
-            s = self._s(row)
-            if s["reaction_at_s"] is None:
-                if state == ASSIST_FAULT and abs(iq_a) < IQ_ZERO_A:
-                    s["reaction_at_s"] = t_s
-            elif state != ASSIST_FAULT:
-                if s["ack_at_s"] is None:
-                    if s["problem"] is None:
-                        s["problem"] = (t_s, "left FAULT before a valid FaultAck")
-                elif s["release_at_s"] is None:
-                    s["release_at_s"] = t_s
+    def command(self, row: _Row, t_s: float, state: int, iq_a: float) -> None:
+        if not self._latched(row) or row.onset_s is None or t_s < row.onset_s - EPS_S:
+            return
+        s = self._s(row)
+        if s["reaction_at_s"] is None:
+            if state == ASSIST_FAULT and abs(iq_a) < IQ_ZERO_A:
+                s["reaction_at_s"] = t_s
+        elif state != ASSIST_FAULT:
+            if s["ack_at_s"] is None:
+                if s["problem"] is None:
+                    s["problem"] = (t_s, "left FAULT before a valid FaultAck")
+            elif s["release_at_s"] is None:
+                s["release_at_s"] = t_s
 
     def on_period(self, rec: PeriodRecord) -> None:
         for row in self.open:

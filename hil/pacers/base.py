@@ -45,9 +45,11 @@ class SpanStepper(PeriodStepper, Protocol):
 Stepper = TickStepper | PeriodStepper | SpanStepper
 
 
-@dataclass(frozen=True)
+@dataclass
 class PlantInputs:
-    """The scenario's constant plant inputs besides the current reference."""
+    """The plant inputs besides the current reference: the scenario's, and the rider's
+    target speed as the timeline's events change it (0 while the rider does not pedal;
+    the executive sets it at a period's start, the pacers read it at each step)."""
 
     ambient_temp_k: float
     wind_mps: float

@@ -1,0 +1,61 @@
+"""The scenario's timeline (hil.timeline): events read, validated and applied in order."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from hil.errors import ScenarioError
+from hil.hmi import HmiState
+from hil.scenario import load
+from hil.timeline import Event, Timeline, from_table
+
+BASE = "name = 't'\nduration_s = 10.0\n[route]\nposition_m = [0.0]\ngrade = [0.0]\n"
+
+
+def test_events_fire_once_in_order_at_their_time_or_distance() -> None:
+    events = (from_table("s", "event[0]", {"kind": "stop_pedalling", "at_s": 1.0}, 10.0),
+              from_table("s", "event[1]", {"kind": "hmi", "fault_ack": 1,
+                                           "assist_level": 1, "at_m": 20.0}, 10.0),
+              from_table("s", "event[2]", {"kind": "resume_pedalling", "at_s": 3.0}, 10.0))
+    tl = Timeline(events, HmiState(), pedalling=True)
+    assert tl.due(0.99, 0.0) == [] and tl.pedalling
+    assert [e.kind for e in tl.due(1.0, 5.0)] == ["stop_pedalling"] and not tl.pedalling
+    assert tl.due(1.5, 19.9) == []
+    assert [e.kind for e in tl.due(1.51, 20.0)] == ["hmi"]
+    assert tl.hmi.fault_ack == 1 and tl.hmi.assist_level == "ECO"
+    assert tl.hmi.system_enable == 1  # the fields it does not set stay
+    assert [e.kind for e in tl.due(5.0, 50.0)] == ["resume_pedalling"] and tl.pedalling
+    assert tl.due(6.0, 60.0) == [] and tl.pending == []
+    assert events[1].label() == "hmi (fault_ack = 1, assist_level = ECO) at 20 m"
+
+
+@pytest.mark.parametrize(("table", "key", "fragment"), [
+    ("kind = 'brake'\nat_s = 1.0\n", "event[0].kind", "needs rider and brake states"),
+    ("kind = 'jump'\nat_s = 1.0\n", "event[0].kind", "one of stop_pedalling"),
+    ("kind = 'stop_pedalling'\n", "event[0]", "exactly one of at_s and at_m"),
+    ("kind = 'stop_pedalling'\nat_s = 11.0\n", "event[0].at_s", "before the end of the run"),
+    ("kind = 'stop_pedalling'\nat_s = 1.0\nfault_ack = 1\n", "event[0].fault_ack",
+     "takes no field"),
+    ("kind = 'hmi'\nat_s = 1.0\n", "event[0]", "sets at least one"),
+    ("kind = 'hmi'\nat_s = 1.0\nfault_ack = 2\n", "event[0].fault_ack", "must be 0 or 1"),
+    ("kind = 'hmi'\nat_s = 1.0\nassist_level = 'WARP'\n", "event[0].assist_level", "one of OFF"),
+    ("kind = 'hmi'\nat_s = 1.0\nhorn = 1\n", "event[0].horn", "unknown key"),
+    ("kind = 'hmi'\nat_m = -1.0\nfault_ack = 1\n", "event[0].at_m", "a number >= 0"),
+])
+def test_a_bad_event_names_its_key(tmp_path: Path, table: str, key: str, fragment: str) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text(BASE + "[[event]]\n" + table)
+    with pytest.raises(ScenarioError) as err:
+        load(str(path))
+    assert err.value.key == key and fragment in str(err.value), (key, str(err.value))
+
+
+def test_a_scenario_carries_its_events(tmp_path: Path) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text(BASE + "[[event]]\nkind = 'stop_pedalling'\nat_s = 2.0\n"
+                    "[[event]]\nkind = 'hmi'\nsystem_enable = 0\nat_s = 3.0\n")
+    sc = load(str(path))
+    assert sc.events == (Event("stop_pedalling", 2.0, None, {}, "event[0]"),
+                         Event("hmi", 3.0, None, {"system_enable": 0}, "event[1]"))
