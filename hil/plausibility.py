@@ -8,7 +8,7 @@
 Both latch (with SIGNAL_INVALID) until a FaultAck rising edge arrives with the cause absent
 for at least 0.5 s, Cadence 0 and PedalTorque below 5 Nm. Here are only the conditions and
 their numbers; the reference controller (:mod:`hil.controller.latch`) times and latches
-them on what it receives, the bench (:mod:`hil.gates.faults`, "by rule") on what it sent.
+them on what it receives, the bench (:mod:`hil.gates.injection`, "by rule") on what it sent.
 
 The speed implied by MotorSpeed needs the wheel's radius, which the ICD does not carry: it
 is the bike's calibration, :data:`WHEEL_RADIUS_M` (the twin's, ``plant/params.py``).

@@ -21,7 +21,7 @@ GATES: dict[str, tuple[str, str]] = {
     "sensor_timeout_reaction": ("hil.gates.sensor", "SensorTimeoutReaction"),
     "fault_reaction": ("hil.gates.faults", "FaultReaction"),
     "fault_tolerance": ("hil.gates.faults", "FaultTolerance"),
-    "fault_latch": ("hil.gates.faults", "FaultLatch"),
+    "fault_latch": ("hil.gates.faultlatch", "FaultLatch"),
     "e2e_integrity": ("hil.gates.comms", "E2EIntegrity"),
     "command_timing": ("hil.gates.comms", "CommandTiming"),
     "energy_audit": ("hil.gates.energy", "EnergyAudit"),

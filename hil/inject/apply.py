@@ -28,7 +28,9 @@ import numpy as np
 
 from hil.codec import Codec
 from hil.dbcattrs import signal_bounds
+from hil.inject.kinds import disturbed
 from hil.inject.spec import BUS, FaultInjection, InjectionError
+from hil.trigger import start_s
 
 if TYPE_CHECKING:
     from hil.recorder import Recorder
@@ -143,10 +145,7 @@ class Injector:
         for st in self._states:
             inj = st.inj
             if st.start_s is None:
-                if inj.at_s is not None and t_s >= inj.at_s - 1e-9:
-                    st.start_s = inj.at_s
-                elif inj.at_m is not None and position_m >= inj.at_m:
-                    st.start_s = t_s
+                st.start_s = start_s(inj.at_s, inj.at_m, t_s, position_m)
                 if st.start_s is not None:
                     self._event(st.start_s, "start", st)
             if (st.start_s is not None and not st.ended
@@ -205,7 +204,7 @@ class Injector:
             if kind == "signal_invalid":
                 msg, out_signals = self._invalid(st, msg, out_signals)
             elif kind == "crc":
-                if st.frames % int(st.inj.params["every"]) == 0:
+                if disturbed(kind, st.frames, st.inj.params):
                     data = bytearray(msg.data)
                     data[self.codec.protection(message).crc_byte] ^= CRC_FLIP
                     msg = _message(msg, data)
@@ -213,7 +212,8 @@ class Injector:
                 counter = self.codec.counter_in(message, msg.data)
                 if st.frozen_counter is None:
                     st.frozen_counter = counter
-                else:  # the codec's own counter ran on (it advanced in encode above)
+                if disturbed(kind, st.frames, st.inj.params):
+                    # the codec's own counter ran on (it advanced in encode above)
                     msg = self.codec.encode(message, signals, counter=st.frozen_counter)
             elif kind == "dlc":
                 n = int(st.inj.params["dlc"])
@@ -222,7 +222,7 @@ class Injector:
                                   is_extended_id=msg.is_extended_id, dlc=n, data=short,
                                   check=False)
             elif kind == "duplicate" or (kind == "counter_repeat" and st.frames == 1):
-                copies = 2
+                copies = 2  # the copy is the disturbed frame (hil.inject.kinds counts it)
         return [(out_signals, msg)] * copies
 
     def delayed(self, t_s: float, period_s: float) -> list[tuple[str, dict[str, float],
