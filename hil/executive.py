@@ -158,12 +158,19 @@ class Executive:
         self.port = FramePort(bus, codec, bound.clock_message, sim_time_s=self._frame_time_s,
                               on_tx=self.recorder.frame, on_rx=self._on_rx,
                               clock_ns=clock_ns, counters=self.counters)
+        # the plant inputs the pacer steps with; the timeline's events change the rider's
+        self.plant_inputs = PlantInputs(config.ambient_temp_k, config.wind_mps,
+                                        config.target_speed_mps)
+        self.timeline = Timeline(config.events, config.hmi,
+                                 pedalling=config.target_speed_mps > 0.0)
         self.transmitter = Transmitter(codec, self.port, self.schedule, self.mapper, self.clock,
                                        self.dropouts, self.commands,
                                        time_mode=config.time_mode, time_scale=config.time_scale,
                                        hmi=hmi, hmi_state=config.hmi,
                                        injector=injector_for(config.faults, codec, self.recorder),
-                                       position_col=stepper.index.get("position_m"))
+                                       position_col=stepper.index.get("position_m"),
+                                       timeline=self.timeline if config.events else None,
+                                       on_event=self._on_event)
         self.housekeeper = Housekeeper(
             sink, gates, duration_s=config.duration_s,
             flush_interval_ns=config.flush_interval_ns,
@@ -172,12 +179,6 @@ class Executive:
         self.stop_requested = False
         self.stop_reason = "completed"
         self._row = np.asarray(initial_row, dtype=np.float64)
-        # the plant inputs the pacer steps with; the timeline's events change the rider's
-        self.plant_inputs = PlantInputs(config.ambient_temp_k, config.wind_mps,
-                                        config.target_speed_mps)
-        self.timeline = Timeline(config.events, config.hmi,
-                                 pedalling=config.target_speed_mps > 0.0)
-        self._position_col = stepper.index.get("position_m")
         self._period_ticks = round(self.schedule.control_period_ms / self.schedule.tick_ms)
         self._sim_ms = 0
         self.idle_ms = 0
@@ -228,8 +229,6 @@ class Executive:
         ``row``: the plant outputs the sensor frames carry (None: the latest period's).
         """
         running = self.recorder.running
-        if running and self.cfg.events:
-            self._apply_events(self._row if row is None else row)
         prepared = self.transmitter.prepare(run_state, self._sim_ms if running else self.idle_ms,
                                             self._sim_ms, self._row if row is None else row,
                                             running)
@@ -237,16 +236,14 @@ class Executive:
             self._period_suppressed = self.transmitter.withheld(self._sim_time_s())
         return prepared
 
-    def _apply_events(self, row: np.ndarray) -> None:
-        """The timeline's events due now: the rider's pedalling and the HMI frame."""
-        position = float(row[self._position_col]) if self._position_col is not None else 0.0
-        t_s = self._sim_time_s()
-        for event in self.timeline.due(t_s, position):
-            self.plant_inputs.target_speed_mps = (
-                self.cfg.target_speed_mps if self.timeline.pedalling else 0.0)
-            self.transmitter.hmi_state = self.timeline.hmi
-            log.info("event at %.3f s: %s", t_s, event.label())
-            self.sink.write_log(t_s, logging.INFO, "hil.timeline", f"event: {event.label()}")
+    def _on_event(self, t_s: float, position_m: float, event: Event) -> None:
+        """A timeline event was applied (by the transmitter, at the period's start): the
+        rider's pedalling goes to the plant; the event is a numbered record and a log line."""
+        self.plant_inputs.target_speed_mps = (
+            self.cfg.target_speed_mps if self.timeline.pedalling else 0.0)
+        self.recorder.timeline(t_s, event.kind, position_m, event.record_detail())
+        log.info("event at %.3f s: %s", t_s, event.label())
+        self.sink.write_log(t_s, logging.INFO, "hil.timeline", f"event: {event.label()}")
 
     def reprepare(self, prepared: list[Prepared], row: np.ndarray) -> list[Prepared]:
         return self.transmitter.reprepare(prepared, row)

@@ -27,6 +27,8 @@ from hil.records import (
     PeriodRecord,
     RunEnd,
     RunInfo,
+    RunRecord,
+    TimelineRecord,
 )
 
 log = logging.getLogger(__name__)
@@ -52,6 +54,7 @@ class RecordSink(Protocol):
     def write_log(self, sim_time_s: float, level: int, name: str, message: str) -> None: ...
     def write_fault_event(self, seq: int, sim_time_s: float, event: str,
                           injection: dict[str, Any]) -> None: ...
+    def write_timeline_event(self, rec: TimelineRecord) -> None: ...
     def flush(self) -> None: ...
 
 
@@ -74,7 +77,7 @@ class GateFeed(Protocol):
     @property
     def failed(self) -> bool: ...
 
-    def on_record(self, rec: FrameRecord | PeriodRecord | FaultRecord) -> list[Any]: ...
+    def on_record(self, rec: RunRecord) -> list[Any]: ...
     def live(self) -> dict[str, Any]: ...
     def status(self) -> dict[str, str]: ...
 
@@ -224,11 +227,18 @@ class Recorder:
         """The start or end of a fault injection: numbered, logged, and fed to the gates."""
         self.emit(FaultRecord(self.next_seq(), sim_time_s, event, injection))
 
-    def emit(self, rec: FrameRecord | PeriodRecord | FaultRecord) -> None:
+    def timeline(self, sim_time_s: float, kind: str, position_m: float,
+                 detail: dict[str, Any]) -> None:
+        """An event of the rider's timeline, as applied: numbered, logged, fed to the gates."""
+        self.emit(TimelineRecord(self.next_seq(), sim_time_s, kind, position_m, detail))
+
+    def emit(self, rec: RunRecord) -> None:
         if isinstance(rec, FrameRecord):
             self.sink.write_frame(rec)
         elif isinstance(rec, FaultRecord):
             self.sink.write_fault_event(rec.seq, rec.sim_time_s, rec.event, rec.injection)
+        elif isinstance(rec, TimelineRecord):
+            self.sink.write_timeline_event(rec)
         else:
             if self._periods % self.state_every == 0:
                 self.sink.write_period(rec)

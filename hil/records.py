@@ -160,6 +160,37 @@ class FaultRecord:
 
 
 @dataclass(slots=True)
+class TimelineRecord:
+    """An event of the rider's timeline (:mod:`hil.timeline`) as the bench applied it,
+    numbered like the records.
+
+    ``kind`` is the ``[[event]]``'s (``stop_pedalling``, ``hmi``, ...), ``position_m``
+    the plant's distance travelled when it was applied, ``detail`` its ``label``, its
+    place in the scenario (``where``) and, for ``hmi``, the ``fields`` it set. On
+    ``/bench/timeline`` in the MCAP; the gates are fed it in ``seq`` order.
+    """
+
+    seq: int
+    sim_time_s: float
+    kind: str
+    position_m: float
+    detail: dict[str, Any]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"seq": self.seq, "sim_time_s": self.sim_time_s, "kind": self.kind,
+                "position_m": self.position_m, "detail": self.detail}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> TimelineRecord:
+        return cls(seq=int(d["seq"]), sim_time_s=float(d["sim_time_s"]), kind=str(d["kind"]),
+                   position_m=float(d["position_m"]), detail=dict(d["detail"]))
+
+
+# what the gates are fed, in seq order
+RunRecord = FrameRecord | PeriodRecord | FaultRecord | TimelineRecord
+
+
+@dataclass(slots=True)
 class Injection:
     """A timed sensor-frame drop-out: ``message`` is not sent for from_s <= t < to_s."""
 

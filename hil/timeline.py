@@ -28,6 +28,7 @@ from typing import Any
 from hil.errors import ScenarioError
 from hil.hmi import HmiState
 from hil.icdmap import ASSIST_LEVELS
+from hil.trigger import start_s
 
 KINDS = ("stop_pedalling", "resume_pedalling", "hmi")
 NOT_BUILT = ("backpedal", "walk", "ride", "brake", "release_brake")
@@ -43,6 +44,13 @@ class Event:
     at_m: float | None = None
     hmi: Mapping[str, Any] = field(default_factory=dict)
     where: str = ""
+
+    def record_detail(self) -> dict[str, Any]:
+        """What its :class:`~hil.records.TimelineRecord` carries besides kind and time."""
+        detail: dict[str, Any] = {"label": self.label(), "where": self.where}
+        if self.hmi:
+            detail["fields"] = dict(self.hmi)
+        return detail
 
     def label(self) -> str:
         start = f"{self.at_s:g} s" if self.at_s is not None else f"{self.at_m:g} m"
@@ -113,8 +121,7 @@ class Timeline:
     def due(self, t_s: float, position_m: float) -> list[Event]:
         """Apply the events due at ``t_s`` with the plant at ``position_m``; those applied."""
         fired = [e for e in self._pending
-                 if (e.at_s is not None and t_s >= e.at_s - 1e-9)
-                 or (e.at_m is not None and position_m >= e.at_m)]
+                 if start_s(e.at_s, e.at_m, t_s, position_m) is not None]
         for e in fired:
             self._pending.remove(e)
             if e.kind == "stop_pedalling":

@@ -2,8 +2,9 @@
 
 The schedule (:mod:`hil.txschedule`) says which frames are due at a sim time;
 :class:`Transmitter` builds them from a plant output row (the sensor frames,
-clamped to their DBC ranges), the clock's state and the rider's HMI state, withholds what a
-drop-out suppresses, encodes them with fresh alive counters and CRCs
+clamped to their DBC ranges), the clock's state and the rider's HMI state (the
+timeline's events due by the period's start applied first, :mod:`hil.timeline`),
+withholds what a drop-out suppresses, encodes them with fresh alive counters and CRCs
 (:meth:`Transmitter.prepare`), and sends them in ICD order
 (:meth:`Transmitter.send`). A paced bench prepares a period's frames before
 their due time and, when a command changed the plant meanwhile, prepares them
@@ -25,6 +26,7 @@ from hil.dropouts import DropoutPlan
 from hil.frameport import FramePort
 from hil.hmi import HmiSignals, HmiState
 from hil.inject.apply import FLOOD_NAME, Injector
+from hil.timeline import Event, Timeline
 from hil.txschedule import ClockSignals, Schedule, SignalMapper
 
 log = logging.getLogger(__name__)
@@ -47,7 +49,8 @@ class Transmitter:
                  clock: ClockSignals | None, dropouts: DropoutPlan, commands: CommandTracker, *,
                  time_mode: str, time_scale: int, hmi: HmiSignals | None = None,
                  hmi_state: HmiState | None = None, injector: Injector | None = None,
-                 position_col: int | None = None) -> None:
+                 position_col: int | None = None, timeline: Timeline | None = None,
+                 on_event: Callable[[float, float, Event], None] | None = None) -> None:
         self.codec, self.port, self.schedule, self.mapper = codec, port, schedule, mapper
         self.clock = clock
         self._clock_name = clock.message if clock is not None else None
@@ -55,6 +58,8 @@ class Transmitter:
         self._hmi_name = hmi.message if hmi is not None else None
         self.hmi_state = hmi_state if hmi_state is not None else HmiState()  # what it says now
         self.injector = injector
+        self.timeline = timeline
+        self.on_event = on_event  # (t_s, position_m, event) for each timeline event applied
         self._position_col = position_col
         self.dropouts, self.commands = dropouts, commands
         self.time_mode, self.time_scale = time_mode, time_scale
@@ -69,6 +74,8 @@ class Transmitter:
         out: list[Prepared] = []
         injector = self.injector if running else None
         period_s = self.schedule.control_period_ms / 1000.0
+        if running and self.timeline is not None:
+            self.update_timeline(t_s, row)
         if injector is not None:
             self.update_injections(t_s, row)
         for name in self.schedule.due(schedule_ms):
@@ -95,11 +102,24 @@ class Transmitter:
                        for m in injector.flood(t_s, period_s))
         return out
 
+    def _position_m(self, row: np.ndarray) -> float:
+        return float(row[self._position_col]) if self._position_col is not None else 0.0
+
     def update_injections(self, t_s: float, row: np.ndarray) -> None:
         """Start and end the fault injections due by ``t_s`` (idempotent)."""
         if self.injector is not None:
-            position = float(row[self._position_col]) if self._position_col is not None else 0.0
-            self.injector.update(t_s, position)
+            self.injector.update(t_s, self._position_m(row))
+
+    def update_timeline(self, t_s: float, row: np.ndarray) -> None:
+        """Apply the timeline's events due by ``t_s``: the HMI frame says the new state from
+        this period on; ``on_event`` is told of each (the rider's pedalling is the plant's)."""
+        if self.timeline is None:
+            return
+        position = self._position_m(row)
+        for event in self.timeline.due(t_s, position):
+            self.hmi_state = self.timeline.hmi
+            if self.on_event is not None:
+                self.on_event(t_s, position, event)
 
     def withheld(self, t_s: float) -> tuple[str, ...]:
         """The messages withheld on purpose at ``t_s``: drop-outs and fault drops."""

@@ -53,7 +53,16 @@ from hil.recorder import (
     rx_frame_record,
     tx_frame_record,
 )
-from hil.records import FaultRecord, FrameRecord, Injection, PeriodRecord, RunEnd, RunInfo
+from hil.records import (
+    FaultRecord,
+    FrameRecord,
+    Injection,
+    PeriodRecord,
+    RunEnd,
+    RunInfo,
+    RunRecord,
+    TimelineRecord,
+)
 from hil.summary import build_summary
 
 KT_NM_PER_A = 0.42
@@ -98,7 +107,7 @@ def _crossing(f: Callable[[float], float], t0: float, t1: float) -> float:
 @dataclass
 class Run:
     info: RunInfo
-    records: list[FrameRecord | PeriodRecord | FaultRecord]
+    records: list[RunRecord]
     end: RunEnd
     commands: list[FrameRecord] = field(default_factory=list)
 
@@ -147,7 +156,7 @@ def simulate(
     info = RunInfo(scenario="synthetic", time_mode=time_mode, time_scale=1, tick_hz=1000.0,
                    duration_s=duration_s, required_gates=required,
                    thresholds=thresholds or {}, injections=injections)
-    records: list[FrameRecord | PeriodRecord | FaultRecord] = []
+    records: list[RunRecord] = []
     commands: list[FrameRecord] = []
     seq = [0]
     counts = {"rx": 0, "tx": 0}
@@ -349,6 +358,8 @@ def write_run(path: Path, run: Run, *, tamper: Callable[[dict[str, Any]], None] 
             w.write_frame(rec)
         elif isinstance(rec, FaultRecord):
             w.write_fault_event(rec.seq, rec.sim_time_s, rec.event, rec.injection)
+        elif isinstance(rec, TimelineRecord):
+            w.write_timeline_event(rec)
         else:
             w.write_period(rec)
         for ev in gs.on_record(rec):

@@ -423,8 +423,9 @@ KIND_ERRORS = {"crc": "BAD_CRC", "counter_freeze": "REPEATED_COUNTER",
 
 def _frames_carry_exactly_the_disturbances(mcap: Path) -> None:
     """/can/tx of the run, decoded by a receiver of its own: each E2E kind's error (and an
-    invalid value's out-of-range reading) inside its window, none anywhere else (but the one counter jump a receiver sees on the first
-    good frame after frames whose counter it could not take), no error from a signal kind,
+    invalid value's out-of-range reading) inside its window, none anywhere else (but the one
+    counter jump a receiver sees on the first good frame after frames whose counter it could
+    not take), no error from a signal kind,
     a delay's frames late and none lost, the flood at its rate."""
     import can
 

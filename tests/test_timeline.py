@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from hil.errors import ScenarioError
 from hil.hmi import HmiState
+from hil.mcaplog.reader import read_run
 from hil.scenario import load
 from hil.timeline import Event, Timeline, from_table
 
+FILES = Path(__file__).parent / "files"
 BASE = "name = 't'\nduration_s = 10.0\n[route]\nposition_m = [0.0]\ngrade = [0.0]\n"
 
 
@@ -59,3 +63,42 @@ def test_a_scenario_carries_its_events(tmp_path: Path) -> None:
     sc = load(str(path))
     assert sc.events == (Event("stop_pedalling", 2.0, None, {}, "event[0]"),
                          Event("hmi", 3.0, None, {"system_enable": 0}, "event[1]"))
+
+
+@pytest.mark.sealed
+@pytest.mark.heavy
+def test_a_run_applies_its_timeline_and_logs_each_event(tmp_path: Path) -> None:
+    """Sealed LOCKSTEP, the real bench and controller: each event is a numbered record on
+    /bench/timeline at the period it was applied in; the plant's cadence is 0 while the rider
+    does not pedal; BENCH_HMI says ECO from the hmi event on; hil check reproduces the run."""
+    argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario",
+            str(FILES / "timeline.toml"), "--controller", "hil-controller", "--interface",
+            "udp_multicast", "--channel", "239.74.163.12", "--time-mode", "lockstep", "--out",
+            str(tmp_path / "o"), "--quiet", "--no-report"]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=300,
+                          stdin=subprocess.DEVNULL)
+    mcap = tmp_path / "o" / "timeline.mcap"
+    assert mcap.exists(), proc.stdout + proc.stderr
+    run = read_run(mcap)
+    events = [(e.kind, e.sim_time_s) for e in run.timeline]
+    assert [k for k, _ in events] == ["stop_pedalling", "hmi", "resume_pedalling"]
+    assert events[0][1] == pytest.approx(2.0) and events[2][1] == pytest.approx(5.0)
+    hmi = run.timeline[1]
+    assert hmi.position_m >= 4.0 and hmi.detail["fields"] == {"assist_level": "ECO"}
+    assert 2.0 < hmi.sim_time_s < 5.0  # coasting at about 20 km/h from 1.6 m at 2 s
+    assert run.timeline[2].detail["where"] == "event[2]"
+    seqs = [e.seq for e in run.timeline]
+    assert seqs == sorted(seqs) and len(set(seqs)) == 3
+    for p in run.periods:  # a period's record is its end state: (2 s, 5 s] coasts
+        if 2.0 < p.sim_time_s <= 5.0:
+            assert p.cadence_rpm == 0.0, p.sim_time_s
+        elif p.sim_time_s > 0.0:
+            assert p.cadence_rpm > 0.0, p.sim_time_s
+    levels = [(f.sim_time_s, f.signals["AssistLevel"]) for f in run.frames
+              if f.direction == "tx" and f.message == "BENCH_HMI" and f.sim_time_s >= 0.0]
+    assert levels, "no BENCH_HMI frame sent"
+    assert {lvl for t, lvl in levels if t < hmi.sim_time_s} == {2}  # TOUR
+    assert {lvl for t, lvl in levels if t >= hmi.sim_time_s} == {1}  # ECO
+    check = subprocess.run([sys.executable, "-m", "hil.cli.main", "check", str(mcap)],
+                           capture_output=True, text=True, timeout=300)
+    assert "stored summary reproduced" in check.stdout, check.stdout + check.stderr

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from hil.gates.results import MAX_LISTED, GateResult, Verdict
 from hil.jsonvalues import json_clean
-from hil.records import FaultRecord, FrameRecord, PeriodRecord, RunEnd
+from hil.records import FaultRecord, FrameRecord, PeriodRecord, RunEnd, TimelineRecord
 
 if TYPE_CHECKING:
     from hil.gates.context import RunContext
@@ -75,6 +75,9 @@ class Gate:
 
     def on_fault(self, rec: FaultRecord) -> None:  # pragma: no cover - overridden
         """The start or end of a fault injection (:mod:`hil.inject`)."""
+
+    def on_timeline(self, rec: TimelineRecord) -> None:  # pragma: no cover - overridden
+        """An event of the rider's timeline (:mod:`hil.timeline`), as applied."""
 
     def close(self, end: RunEnd) -> None:
         """Decide what is still open when the run ends (default: nothing)."""

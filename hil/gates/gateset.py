@@ -11,7 +11,15 @@ from hil.gates.base import Gate
 from hil.gates.context import RunContext
 from hil.gates.registry import GATE_NAMES, gate_class
 from hil.gates.results import GateEvent, GateResult, RunVerdict, Verdict
-from hil.records import FaultRecord, FrameRecord, PeriodRecord, RunEnd, RunInfo
+from hil.records import (
+    FaultRecord,
+    FrameRecord,
+    PeriodRecord,
+    RunEnd,
+    RunInfo,
+    RunRecord,
+    TimelineRecord,
+)
 
 BENCH_GATE = "bench_health"
 
@@ -88,6 +96,7 @@ class GateSet:
         self._all_frames: list[Callable[[FrameRecord], None]] = []
         self._periods: list[Callable[[PeriodRecord], None]] = []
         self._faults: list[Callable[[FaultRecord], None]] = []
+        self._timeline: list[Callable[[TimelineRecord], None]] = []
         for gate in self.gates.values():
             for direction, role in gate.frames:
                 for m in self.ctx.icd.messages(role):
@@ -99,10 +108,12 @@ class GateSet:
                 self._periods.append(gate.on_period)
             if type(gate).on_fault is not Gate.on_fault:
                 self._faults.append(gate.on_fault)
+            if type(gate).on_timeline is not Gate.on_timeline:
+                self._timeline.append(gate.on_timeline)
         self._last_seq = -math.inf
         self._finished: RunVerdict | None = None
 
-    def on_record(self, rec: FrameRecord | PeriodRecord | FaultRecord) -> list[GateEvent]:
+    def on_record(self, rec: RunRecord) -> list[GateEvent]:
         """Feed one record; returns the gate events it caused (usually none)."""
         if self._finished is not None:
             raise HilError(f"record seq {rec.seq} fed after the run was finished")
@@ -125,6 +136,9 @@ class GateSet:
             self.ctx.on_fault(rec)
             for on_fault in self._faults:
                 on_fault(rec)
+        elif isinstance(rec, TimelineRecord):
+            for on_timeline in self._timeline:
+                on_timeline(rec)
         else:
             raise HilError(f"not a run record: {type(rec).__name__}")
         return self.drain_events()

@@ -27,7 +27,7 @@ from hil import netns
 from hil.errors import HilError, LiveError
 from hil.live.address import LiveAddress
 from hil.mcaplog.writer import RunLogWriter
-from hil.records import FrameRecord, PeriodRecord
+from hil.records import FrameRecord, PeriodRecord, TimelineRecord
 
 if TYPE_CHECKING:
     from hil.live.server import LiveServer
@@ -42,6 +42,7 @@ OP_GATE_EVENT = 4
 OP_LOG = 5
 OP_FINISH = 6
 OP_FAULT = 7
+OP_TIMELINE = 8
 
 _READ_BYTES = 1 << 20
 LIVE_LINGER_S = 0.5  # the live server outlives the file by this much (the last messages)
@@ -66,6 +67,8 @@ def _apply(writer: RunLogWriter, op: tuple[Any, ...]) -> bool:
         writer.write_log(op[1], op[2], op[3], op[4], publish_ns=op[5])
     elif kind == OP_FAULT:
         writer.write_fault_event(op[1], op[2], op[3], op[4], publish_ns=op[5])
+    elif kind == OP_TIMELINE:
+        writer.write_timeline_event(TimelineRecord.from_json(op[1]), publish_ns=op[2])
     elif kind == OP_START:
         writer.start(op[1])
     elif kind == OP_FINISH:

@@ -56,6 +56,7 @@ TOPIC_RUN_END: Final = "/bench/run_end"
 TOPIC_SUMMARY: Final = "/bench/summary"
 TOPIC_LIMITS: Final = "/bench/limits"
 TOPIC_FAULTS: Final = "/bench/faults"
+TOPIC_TIMELINE: Final = "/bench/timeline"
 
 TIMING_FIELDS: Final = ("tick_lateness_ns", "tick_overruns", "transport_drops", "peer_drops",
                         "frame_lateness_ns", "commands_late", "drift_ns", "controller_wait_ns")
@@ -158,6 +159,18 @@ JSON_SCHEMAS: Final[dict[str, dict[str, Any]]] = {
             "detail": {"type": "object"},
         },
     },
+    "hil.TimelineEvent": {
+        "title": "hil.TimelineEvent",
+        "description": "an event of the rider's timeline as applied (legal.md, [[event]])",
+        "type": "object",
+        "properties": {
+            "seq": {"type": "integer"},
+            "sim_time_s": _NUMBER_OR_TOKEN,
+            "kind": {"type": "string"},
+            "position_m": _NUMBER_OR_TOKEN,
+            "detail": {"type": "object"},
+        },
+    },
     "hil.FaultEvent": {
         "title": "hil.FaultEvent",
         "description": "the start or end of a fault injection (faults.md)",
@@ -206,6 +219,7 @@ TOPIC_SCHEMAS: Final = {
     TOPIC_GATE_STATUS: "hil.GateStatus",
     TOPIC_GATE_EVENTS: "hil.GateEvent",
     TOPIC_FAULTS: "hil.FaultEvent",
+    TOPIC_TIMELINE: "hil.TimelineEvent",
     TOPIC_LOG: "foxglove.Log",
     TOPIC_RUN_INFO: "hil.RunInfo",
     TOPIC_RUN_END: "hil.RunEnd",

@@ -25,7 +25,7 @@ from typing import Any
 
 from hil.errors import HilError, McapError
 from hil.mcaplog.stream import RunStream, stream_run
-from hil.records import FrameRecord, PeriodRecord, RunEnd, RunInfo
+from hil.records import FrameRecord, PeriodRecord, RunEnd, RunInfo, TimelineRecord
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +46,7 @@ class RunLog:
     gate_status: list[dict[str, Any]] = field(default_factory=list)
     gate_events: list[dict[str, Any]] = field(default_factory=list)
     fault_events: list[dict[str, Any]] = field(default_factory=list)  # /bench/faults
+    timeline: list[TimelineRecord] = field(default_factory=list)  # /bench/timeline
     logs: list[dict[str, Any]] = field(default_factory=list)
     raw_counts: dict[str, int] = field(default_factory=dict)
 
@@ -90,7 +91,7 @@ def _run_log(stream: RunStream, frames: list[FrameRecord], periods: list[PeriodR
                   attachment_media_types=stream.attachment_media_types, frames=frames,
                   periods=periods, end=stream.end, summary=stream.summary,
                   gate_status=stream.gate_status, gate_events=stream.gate_events,
-                  fault_events=stream.fault_events,
+                  fault_events=stream.fault_events, timeline=stream.timeline,
                   logs=stream.logs, raw_counts=dict(stream.raw_counts))
 
 

@@ -52,7 +52,7 @@ from hil.live.address import LiveAddress
 from hil.mcaplog import _child
 from hil.mcaplog.metadata import Attachments, Metadata, check_attachments, check_metadata
 from hil.mcaplog.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S
-from hil.records import FrameRecord, PeriodRecord, RunEnd, RunInfo
+from hil.records import FrameRecord, PeriodRecord, RunEnd, RunInfo, TimelineRecord
 
 log = logging.getLogger(__name__)
 
@@ -100,6 +100,9 @@ class NullLogSink:
 
     def write_fault_event(self, seq: int, sim_time_s: float, event: str,
                           injection: dict[str, Any]) -> None:
+        pass
+
+    def write_timeline_event(self, rec: TimelineRecord) -> None:
         pass
 
     def flush(self) -> None:
@@ -201,6 +204,9 @@ class ProcessLogSink:
                           injection: dict[str, Any]) -> None:
         self._buf.append((_child.OP_FAULT, seq, sim_time_s, event, injection,
                           time.monotonic_ns()))
+
+    def write_timeline_event(self, rec: TimelineRecord) -> None:
+        self._buf.append((_child.OP_TIMELINE, rec.to_json(), time.monotonic_ns()))
 
     # --- shipping ---------------------------------------------------------------------------
 

@@ -38,7 +38,15 @@ from mcap.summary import Summary
 
 from hil.errors import McapError
 from hil.mcaplog import layout
-from hil.records import FaultRecord, FrameRecord, PeriodRecord, RunEnd, RunInfo
+from hil.records import (
+    FaultRecord,
+    FrameRecord,
+    PeriodRecord,
+    RunEnd,
+    RunInfo,
+    RunRecord,
+    TimelineRecord,
+)
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +68,7 @@ _END_STR_FIELDS = frozenset({"stop_reason"})
 _EVENT_STR_FIELDS = frozenset({"gate", "verdict"})
 
 Record = FrameRecord | PeriodRecord
-AnyRecord = FrameRecord | PeriodRecord | FaultRecord
+AnyRecord = RunRecord
 
 
 def hint(path: Path) -> str:
@@ -130,6 +138,7 @@ class RunStream:
         self.gate_status: list[dict[str, Any]] = []
         self.gate_events: list[dict[str, Any]] = []
         self.fault_events: list[dict[str, Any]] = []  # /bench/faults, in file order
+        self.timeline: list[TimelineRecord] = []  # /bench/timeline, in file order
         self.logs: list[dict[str, Any]] = []
         self.frame_counts = {"rx": 0, "tx": 0}  # decoded frames per direction (after a pass)
         self.periods_read = 0
@@ -169,16 +178,17 @@ class RunStream:
     def records(self) -> Iterator[Record]:
         """Frames and periods in ``seq`` order, decoded one at a time."""
         for rec in self.all_records():
-            if not isinstance(rec, FaultRecord):
+            if isinstance(rec, FrameRecord | PeriodRecord):
                 yield rec
 
     def all_records(self) -> Iterator[AnyRecord]:
-        """Frames, periods and the fault injections' starts and ends (what the gates are
-        fed), in ``seq`` order. (A file written before the fault records were numbered
-        has its ``/bench/faults`` in ``fault_events`` only.)"""
+        """Frames, periods, the fault injections' starts and ends and the timeline's events
+        (what the gates are fed), in ``seq`` order. (A file written before the fault records
+        were numbered has its ``/bench/faults`` in ``fault_events`` only.)"""
         self.end, self.summary = None, None
         self.gate_status, self.gate_events, self.logs = [], [], []
         self.fault_events = []
+        self.timeline = []
         self.frame_counts = {"rx": 0, "tx": 0}
         self.periods_read = 0
         self._last_seq: int | None = None
@@ -239,6 +249,11 @@ class RunStream:
                     self.fault_events.append(event)
                     if "seq" in event:
                         yield FaultRecord.from_json(event)
+                elif topic == layout.TOPIC_TIMELINE:
+                    event = TimelineRecord.from_json(d if plain else layout.untokenize_fields(
+                        d, frozenset({"kind", "detail"})))
+                    self.timeline.append(event)
+                    yield event
                 elif topic == layout.TOPIC_TIMING:
                     state = states.pop(d["seq"], None)
                     if state is None:

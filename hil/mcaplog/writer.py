@@ -39,7 +39,7 @@ from hil.errors import McapError
 from hil.mcaplog import layout, limits
 from hil.mcaplog.canframe import can_frame_encoder
 from hil.mcaplog.metadata import Attachments, Metadata, check_attachments, check_metadata
-from hil.records import FrameRecord, PeriodRecord, RunEnd, RunInfo
+from hil.records import FrameRecord, PeriodRecord, RunEnd, RunInfo, TimelineRecord
 
 log = logging.getLogger(__name__)
 
@@ -248,6 +248,13 @@ class RunLogWriter:
         self._add(self._channels[layout.TOPIC_FAULTS], sim_time_s, seq,
                   {"seq": seq, "sim_time_s": sim_time_s, "event": event,
                    "injection": injection}, publish_ns)
+
+    def write_timeline_event(self, rec: TimelineRecord, publish_ns: int | None = None) -> None:
+        """An event of the rider's timeline on ``/bench/timeline`` (a numbered record:
+        :class:`~hil.records.TimelineRecord`)."""
+        self._require("started", "write_timeline_event")
+        self._add(self._channels[layout.TOPIC_TIMELINE], rec.sim_time_s, rec.seq,
+                  rec.to_json(), publish_ns)
 
     def write_log(self, sim_time_s: float, level: int, name: str, message: str,
                   publish_ns: int | None = None) -> None:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import ConfigError
-from hil.records import FaultRecord
+from hil.records import FrameRecord, PeriodRecord
 from hil.report.build import RunEvidence
 from hil.report.faultseries import FaultWindows
 from hil.report.series import SeriesBuilder
@@ -67,7 +67,7 @@ def load_evidence(mcap_path: str | Path, mcap_label: str | None = None) -> RunEv
         if not thinned:
             gates.on_record(rec)
         windows.add(rec)
-        if not isinstance(rec, FaultRecord):
+        if isinstance(rec, FrameRecord | PeriodRecord):
             series.add(rec)
     end = require_end(path, stream.end)
     label = str(path) if mcap_label is None else mcap_label

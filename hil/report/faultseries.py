@@ -16,7 +16,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hil.icdmap import IcdMap
-from hil.records import DIRECTION_RX, DIRECTION_TX, FaultRecord, FrameRecord, PeriodRecord
+from hil.records import (
+    DIRECTION_RX,
+    DIRECTION_TX,
+    FaultRecord,
+    FrameRecord,
+    RunRecord,
+)
 
 BEFORE_S = 0.5
 AFTER_S = 2.0  # covers faults.md's recover_max_s (1.5 s) after the injection
@@ -56,7 +62,7 @@ class FaultWindows:
             maxlen=round(BEFORE_S / icd.control_period_s) + 1)
         self.skipped = 0  # injections past MAX_WINDOWS
 
-    def add(self, rec: FrameRecord | PeriodRecord | FaultRecord) -> None:
+    def add(self, rec: RunRecord) -> None:
         if isinstance(rec, FaultRecord):
             if rec.event == "start":
                 self._start(rec)
