@@ -6,10 +6,16 @@ floats, 100 times a second). Every function therefore takes the array
 namespace ``xp`` (``numpy`` or ``jax.numpy``) and uses no Python ``if`` on a
 value, so the same code runs in both worlds.
 
-The law (ICD "Behaviour the controller must show"), per 10 ms control step:
+The law (ICD "Behaviour the controller must show", 1.0 and 1.1), per 10 ms control step:
 
+    pedalling    = tau_rider > 2 Nm and (cadence > 0 or (v < 2 km/h and no brake))
     fade(v)      = clip(1 - (1 - f_min) (v - v_fade) / (v_cut - v_fade), f_min, 1)
-    tau_assist   = k_assist * tau_rider * fade(v)                 (motor shaft, Nm)
+    tau_pedal    = k_assist * g_level * tau_rider * fade(v)            (motor shaft, Nm)
+                   (JP: at most ceiling(v) * tau_rider * cadence / motor speed, the
+                   power-ratio ceiling of legal.md with a 5 % margin)
+    tau_assist   = tau_pedal while pedalling; else the last tau_pedal for the run-on
+                   time (0 s: none), walk assist's tau_walk (v) while it is held, else 0;
+                   0 while a brake lever with a cut-off switch is pulled or g_level = 0
     d(T_case)    = clip((T_end - T_case) / (T_end - T_start), 0, 1)
     iq_assist    = min(max(tau_assist, 0) / K_t, I_cap) * d(T_case)
     cutoff latch : set when v >= v_cut, released only when v < v_cut - v_hyst
@@ -17,9 +23,13 @@ The law (ICD "Behaviour the controller must show"), per 10 ms control step:
                    latch is set (or ramping toward 1 over ``cutoff_ramp_s``)
 
 Symbols: v controller's speed estimate (km/h); tau_rider rider torque at the
-crank (Nm); k_assist assist ratio (motor-shaft Nm per crank Nm); K_t torque
-constant (Nm/A); I_cap = tau_cap / K_t the assist current cap (A); T_case the
-sensed motor case temperature (K); T_start/T_end the derating band (K).
+crank (Nm); k_assist assist ratio (motor-shaft Nm per crank Nm); g_level the
+assist level's gain (OFF 0, ECO 0.5, TOUR 1, SPORT 1.5, TURBO 2; 0 while
+SystemEnable is 0); K_t torque constant (Nm/A); I_cap = tau_cap / K_t the assist
+current cap (A); T_case the sensed motor case temperature (K); T_start/T_end the
+derating band (K). The rider's side (cadence, motor speed, level, walk assist, brake
+lever) comes in :class:`RiderInputs`; :data:`PEDALLING_1_0` is a 1.0 rider (TOUR, the
+crank turning) for callers that have no HMI.
 
 Fault variants of the reference controller are expressed as parameter
 changes here (a later cutoff, a slow ramp, no hysteresis, no derating, a
@@ -47,7 +57,7 @@ IQ_CAP_A = TORQUE_CAP_NM / KT_NM_PER_A  # 28.571... A
 class LawParams:
     """Parameters of the assist law (units in the names).
 
-    ``assist_ratio``: motor-shaft torque per rider crank torque. With the 2.5:1
+    ``assist_ratio``: motor-shaft torque per rider crank torque at TOUR. With the 2.5:1
     hub reduction a ratio of 0.8 gives about twice the rider's wheel torque from
     the motor, a typical "tour" level; the 12 Nm cap binds above 15 Nm at the crank.
     ``fade_start_kmh``/``fade_min``: assist fades linearly from full at
@@ -56,6 +66,12 @@ class LawParams:
     ``hysteresis_kmh``: 0.3 m/s = 1.08 km/h (ICD reference band).
     ``cutoff_ramp_s``: 0 means the cutoff removes assist at once; the
     ``slow-decay`` fault variant sets 2 s.
+    ICD 1.1: ``pedalling_nm`` and ``start_kmh`` (pedal-only assist and its start from
+    rest); ``run_on_s`` (how long assist is held after pedalling stops: 0, none);
+    ``walk_max_kmh``, ``walk_band_kmh``, ``walk_torque_nm`` (walk assist drives with
+    ``walk_torque_nm``, fading to 0 over the band below ``walk_max_kmh``);
+    ``ratio_ceiling`` (JP); ``obey_brake``, ``obey_enable`` and ``start_torque_nm``
+    (a start assist given without pedal torque) exist for the fault variants.
     """
 
     kt_nm_per_a: float = KT_NM_PER_A
@@ -70,6 +86,35 @@ class LawParams:
     derate_enabled: bool = True
     cutoff_ramp_s: float = 0.0
     control_period_s: float = 0.010
+    pedalling_nm: float = 2.0
+    start_kmh: float = 2.0
+    run_on_s: float = 0.0
+    walk_max_kmh: float = 5.5
+    walk_band_kmh: float = 1.5
+    walk_torque_nm: float = 6.0
+    ratio_ceiling: bool = False
+    ratio_margin: float = 0.95
+    obey_brake: bool = True
+    obey_enable: bool = True
+    start_torque_nm: float = 0.0
+
+
+# ICD 1.1 AssistLevel gains (icd.md: ECO 0.5x, TOUR 1.0x, SPORT 1.5x, TURBO 2.0x)
+LEVEL_GAINS = {"OFF": 0.0, "ECO": 0.5, "TOUR": 1.0, "SPORT": 1.5, "TURBO": 2.0}
+
+
+class RiderInputs(NamedTuple):
+    """What the controller knows of the rider besides the crank torque (ICD 1.1)."""
+
+    cadence_rpm: Any  # > 0: the crank turns forward
+    motor_rpm: Any  # the motor shaft's speed (the JP ceiling's power ratio)
+    level_gain: Any  # LEVEL_GAINS of AssistLevel; 0 while SystemEnable is 0
+    walk: Any  # 1 while WalkAssist is held
+    brake: Any  # 1 while a brake lever with a cut-off switch is pulled
+
+
+PEDALLING_1_0 = RiderInputs(cadence_rpm=60.0, motor_rpm=0.0, level_gain=1.0, walk=0.0,
+                            brake=0.0)
 
 
 class LawState(NamedTuple):
@@ -77,6 +122,8 @@ class LawState(NamedTuple):
 
     cutoff_latched: Any  # 1.0 while the cutoff latch is set, else 0.0
     cutoff_scale: Any  # 0 = full assist allowed .. 1 = assist fully removed
+    idle_s: Any = 0.0  # time since the rider last pedalled (run-on), s
+    pedal_torque_nm: Any = 0.0  # the last assist torque while pedalling (run-on), Nm
 
 
 class LawOutput(NamedTuple):
@@ -90,7 +137,8 @@ class LawOutput(NamedTuple):
 
 def initial_state(xp: ModuleType) -> LawState:
     """The law's state at power-up: no cutoff latched."""
-    return LawState(cutoff_latched=xp.asarray(0.0), cutoff_scale=xp.asarray(0.0))
+    return LawState(cutoff_latched=xp.asarray(0.0), cutoff_scale=xp.asarray(0.0),
+                    idle_s=xp.asarray(0.0), pedal_torque_nm=xp.asarray(0.0))
 
 
 def derate_factor(params: LawParams, case_temp_k: Any, xp: ModuleType) -> Any:
@@ -107,6 +155,32 @@ def speed_fade(params: LawParams, speed_kmh: Any, xp: ModuleType) -> Any:
     return xp.clip(1.0 - drop, params.fade_min, 1.0)
 
 
+def jp_ratio_ceiling(speed_kmh: Any, xp: ModuleType) -> Any:
+    """Japan's assist-ratio ceiling (legal.md): 2 below 10 km/h, 2 - (v - 10) / 7 to 24 km/h,
+    0 from 24 km/h (the controller's own reading of the rule; the bench checks it with
+    its own, :mod:`hil.profiles`)."""
+    return xp.clip(2.0 - (speed_kmh - 10.0) / 7.0, 0.0, 2.0)
+
+
+def pedalling(params: LawParams, speed_kmh: Any, pedal_torque_nm: Any, rider: RiderInputs,
+              xp: ModuleType) -> Any:
+    """ICD 1.1 pedal-only assist: the rider pedals forward (a boolean array)."""
+    start = (speed_kmh < params.start_kmh) & (rider.brake < 0.5)
+    return (pedal_torque_nm > params.pedalling_nm) & ((rider.cadence_rpm > 0.0) | start)
+
+
+def _pedal_torque(params: LawParams, speed_kmh: Any, pedal_torque_nm: Any, gain: Any,
+                  rider: RiderInputs, xp: ModuleType) -> Any:
+    torque = params.assist_ratio * gain * xp.maximum(pedal_torque_nm, 0.0)
+    torque = torque * speed_fade(params, speed_kmh, xp)
+    if params.ratio_ceiling:  # motor power <= ceiling x rider power (shaft speeds)
+        ceiling = params.ratio_margin * jp_ratio_ceiling(speed_kmh, xp)
+        per_rpm = xp.maximum(rider.cadence_rpm, 0.0) / xp.maximum(rider.motor_rpm, 1.0)
+        limit = ceiling * xp.maximum(pedal_torque_nm, 0.0) * per_rpm
+        torque = xp.where(rider.motor_rpm > 1.0, xp.minimum(torque, limit), torque)
+    return torque
+
+
 def step(
     params: LawParams,
     state: LawState,
@@ -114,6 +188,7 @@ def step(
     pedal_torque_nm: Any,
     case_temp_k: Any,
     xp: ModuleType,
+    rider: RiderInputs = PEDALLING_1_0,
 ) -> tuple[LawState, LawOutput]:
     """Advance the law by one control period and return the new state and command."""
     above_cut = speed_kmh >= params.cutoff_kmh
@@ -127,10 +202,27 @@ def step(
     else:
         scale = latched
 
-    torque_nm = params.assist_ratio * xp.maximum(pedal_torque_nm, 0.0)
-    torque_nm = torque_nm * speed_fade(params, speed_kmh, xp)
+    gain = rider.level_gain if params.obey_enable else xp.maximum(rider.level_gain, 1.0)
+    enabled = gain > 0.0
+    pedals = pedalling(params, speed_kmh, pedal_torque_nm, rider, xp)
+    pedal_nm = _pedal_torque(params, speed_kmh, pedal_torque_nm, gain, rider, xp)
+    idle_s = xp.where(pedals, 0.0, state.idle_s + params.control_period_s)
+    held_nm = xp.where(pedals, pedal_nm, state.pedal_torque_nm)
+    walking = (rider.walk > 0.5) & ~pedals
+    walk_nm = params.walk_torque_nm * xp.clip(
+        (params.walk_max_kmh - speed_kmh) / params.walk_band_kmh, 0.0, 1.0)
+    torque_nm = xp.where(pedals, pedal_nm,
+                         xp.where(walking, walk_nm,
+                                  xp.where(idle_s <= params.run_on_s + 1e-9, held_nm, 0.0)))
+    if params.start_torque_nm > 0.0:  # the assist-without-pedalling variant's start assist
+        starting = (~pedals & ~walking & (speed_kmh < params.start_kmh)
+                    & (rider.brake < 0.5))
+        torque_nm = xp.where(starting, params.start_torque_nm, torque_nm)
+    torque_nm = xp.where(enabled, torque_nm, 0.0)
+    if params.obey_brake:
+        torque_nm = xp.where(rider.brake > 0.5, 0.0, torque_nm)
     derate = derate_factor(params, case_temp_k, xp)
-    iq_a = xp.minimum(torque_nm / params.kt_nm_per_a, params.iq_cap_a) * derate
+    iq_a = xp.minimum(xp.maximum(torque_nm, 0.0) / params.kt_nm_per_a, params.iq_cap_a) * derate
     iq_a = iq_a * (1.0 - scale)
 
     assist_state = xp.where(
@@ -142,4 +234,5 @@ def step(
         derate_factor=derate,
         assist_state=assist_state,
     )
-    return LawState(cutoff_latched=latched, cutoff_scale=scale), out
+    return LawState(cutoff_latched=latched, cutoff_scale=scale, idle_s=idle_s,
+                    pedal_torque_nm=held_nm), out

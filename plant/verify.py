@@ -79,8 +79,11 @@ def full_assist_law(params: control_law.LawParams, law_state: Any, sensed: Sense
 def reference_law(params: control_law.LawParams, law_state: Any, sensed: Sensed) -> tuple[
         Any, Any]:
     """The reference controller's law (assist, fade, cutoff with hysteresis, derating, cap)."""
+    rider = control_law.RiderInputs(cadence_rpm=sensed.cadence_rpm,
+                                    motor_rpm=sensed.motor_speed_rpm, level_gain=1.0,
+                                    walk=0.0, brake=0.0)  # TOUR, switched on
     new_state, out = control_law.step(params, law_state, sensed.speed_kmh,
-                                      sensed.pedal_torque_nm, sensed.case_temp_k, jnp)
+                                      sensed.pedal_torque_nm, sensed.case_temp_k, jnp, rider)
     return new_state, out.iq_request_a
 
 

@@ -49,7 +49,9 @@ def test_every_issue_variant_is_registered() -> None:
     assert set(fault_names()) == {
         "late-cutoff", "slow-decay", "no-hysteresis", "no-derate", "over-cap", "bad-crc",
         "stuck-counter", "silent-after", "ignore-sensor-timeout", "ignores-crc", "ignores-counter",
-        "overreacts", "recovers-early", "no-plausibility", "no-latch"}
+        "overreacts", "recovers-early", "no-plausibility", "no-latch", "long-run-on",
+        "walk-overspeed", "assist-without-pedalling", "ignores-system-enable", "ignores-brake",
+        "eu-ratio-in-jp"}
 
 
 def test_defaults_match_the_issue() -> None:
@@ -66,6 +68,13 @@ def test_defaults_match_the_issue() -> None:
     assert reference.law.cutoff_kmh == pytest.approx(25.0, abs=1e-12)
     assert reference.bad_crc_every == 0 and not reference.stuck_counter
     assert reference.silent_after_s is None and not reference.ignore_sensor_timeout
+    assert options("long-run-on").law.run_on_s == pytest.approx(1.0, abs=1e-12)
+    assert options("walk-overspeed").law.walk_max_kmh == pytest.approx(9.0, abs=1e-12)
+    assert options("assist-without-pedalling").law.start_torque_nm == pytest.approx(5.0)
+    assert options("ignores-system-enable").law.obey_enable is False
+    assert options("ignores-brake").law.obey_brake is False
+    assert options("eu-ratio-in-jp").ratio_ceiling is False and reference.ratio_ceiling
+    assert reference.law.run_on_s == 0.0 and reference.law.start_torque_nm == 0.0
 
 
 def test_values_override_defaults() -> None:

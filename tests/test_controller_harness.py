@@ -42,6 +42,11 @@ class Sensors:
     cadence_rpm: float = 70.0
     motor_speed_rpm: float | None = None  # None: the speed's, through the gear (plausible)
     fault_ack: int = 0  # BENCH_HMI.FaultAck
+    assist_level: int = 2  # BENCH_HMI (raw values): TOUR
+    system_enable: int = 1
+    walk_assist: int = 0
+    brake_lever: int = 0
+    profile: int = 0  # EU
 
     def motor_rpm(self) -> float:
         if self.motor_speed_rpm is not None:
@@ -97,9 +102,12 @@ class LockstepDriver:
             frames["BENCH_Battery"] = {"PackVoltage": 36.0, "PackCurrent": 1.0, "SOC": 80.0,
                                        "PackTemp": 25.0}
         if self.periods % 2 == 0:  # ICD 1.1: the rider's HMI every 20 ms
-            frames["BENCH_HMI"] = {"AssistLevel": 2.0, "SystemEnable": 1.0, "WalkAssist": 0.0,
-                                   "FaultAck": float(s.fault_ack), "BrakeLever": 0.0,
-                                   "Profile": 0.0}
+            frames["BENCH_HMI"] = {"AssistLevel": float(s.assist_level),
+                                   "SystemEnable": float(s.system_enable),
+                                   "WalkAssist": float(s.walk_assist),
+                                   "FaultAck": float(s.fault_ack),
+                                   "BrakeLever": float(s.brake_lever),
+                                   "Profile": float(s.profile)}
         for name, signals in frames.items():
             if name in skip:
                 continue

@@ -7,7 +7,11 @@ base of the current mode. Per step:
     speed_kmh   = WheelSpeed of the newest valid BENCH_Wheel         (km/h)
     torque_nm   = PedalTorque of the newest valid BENCH_Pedal        (Nm, rider, at the crank)
     case_temp_k = MotorCaseTemp of the newest valid BENCH_Motor + 273.15   (degC -> K)
-    law         = control.law.step(params, state, speed_kmh, torque_nm, case_temp_k, numpy)
+    rider       = cadence, motor speed (BENCH_Pedal, BENCH_Motor) and the newest valid
+                  BENCH_HMI's level, SystemEnable, WalkAssist, BrakeLever (ICD 1.1;
+                  hil.controller.rider), the profile read while IDLE
+    law         = control.law.step(params_of_profile, state, speed_kmh, torque_nm,
+                                   case_temp_k, numpy, rider)
 
 (those signal names and units are the default binding's: with ``--binding`` the law's
 inputs come from the signals the binding names, converted to these units; see
@@ -32,6 +36,7 @@ from hil.binding import Binding
 from hil.binding import default as default_binding
 from hil.controller.faults import ControllerOptions
 from hil.controller.latch import LatchedFaults
+from hil.controller.rider import HmiReader, HmiView
 from hil.controller.sensors import (
     FAULT_E2E_ERROR,
     FAULT_HMI_TIMEOUT,
@@ -165,6 +170,10 @@ class ControllerCore:
         self.hmi_message = bound.icd.hmi.name if bound.icd.hmi is not None else None
         ack = (bound.hmi or {}).get("fault_ack")
         self._ack_signal = ack.signal if ack is not None else None
+        self.hmi_reader = HmiReader(bound)
+        self.hmi = HmiView()
+        self.law_params = options.law  # for the profile read while IDLE
+        self._idle = True
         if bound.icd.hmi is not None:
             self.monitor.add(bound.icd.hmi.name, cycle_ms=float(bound.icd.hmi.cycle_ms),
                              timeout_ms=HMI_TIMEOUT_CYCLES * bound.icd.hmi.cycle_ms,
@@ -226,8 +235,10 @@ class ControllerCore:
     def _apply(self, message: str, signals: Mapping[str, float]) -> None:
         for r in self._inputs.get(message, ()):
             setattr(self.values, r.attribute, float(signals[r.signal]) * r.scale + r.offset)
-        if message == self.hmi_message and self._ack_signal is not None:
-            self.values.fault_ack = int(signals[self._ack_signal])
+        if message == self.hmi_message:
+            self.hmi_reader.apply(self.hmi, signals, idle=self._idle)
+            if self._ack_signal is not None:
+                self.values.fault_ack = int(signals[self._ack_signal])
 
     def rebase(self, now_ms: float) -> None:
         """The time base changed (a switch between REALTIME and a clock-slaved mode).
@@ -246,7 +257,11 @@ class ControllerCore:
 
     def step(self, now_ms: float, run_state: int, clock_echo: int) -> Command:
         """One control period at ``now_ms``: consume queued frames, supervise, command."""
+        self._idle = run_state != RUN_RUNNING
         self._commit(now_ms)
+        if self._idle:
+            self.law_params = self.hmi.law_params(self.options.law,
+                                                  ceiling=self.options.ratio_ceiling)
         v = self.values
         comms = self.monitor.evaluate(now_ms)
         latched = (self.latched.update(now_ms, v.speed_kmh, v.motor_rpm, v.pedal_torque_nm,
@@ -254,8 +269,9 @@ class ControllerCore:
                    if run_state == RUN_RUNNING else self.latched.code)
         fault = latched or comms
         if run_state == RUN_RUNNING:
-            self.law_state, out = law.step(self.options.law, self.law_state, v.speed_kmh,
-                                           v.pedal_torque_nm, v.case_temp_k, np)
+            self.law_state, out = law.step(self.law_params, self.law_state, v.speed_kmh,
+                                           v.pedal_torque_nm, v.case_temp_k, np,
+                                           self.hmi.rider(v.cadence_rpm, v.motor_rpm))
             derate = float(out.derate_factor)
             if fault != FAULT_NONE:
                 cmd = Command(law.ASSIST_FAULT, 0.0, 0.0, derate, clock_echo)
@@ -263,7 +279,7 @@ class ControllerCore:
                 cmd = Command(int(out.assist_state), float(out.iq_request_a),
                               float(out.assist_torque_nm), derate, clock_echo)
         else:
-            derate = float(law.derate_factor(self.options.law, v.case_temp_k, np))
+            derate = float(law.derate_factor(self.law_params, v.case_temp_k, np))
             cmd = Command(law.ASSIST_INIT, 0.0, 0.0, derate, clock_echo)
         self.last_command = cmd
         return cmd

@@ -23,11 +23,19 @@ changes, so every variant runs the very same code path as the reference.
 | recovers-early          | s (0.1)             | clears a comms fault after 0.1 s of valid frames |
 | no-plausibility         | -                   | drives on a stuck or tampered sensor         |
 | no-latch                | -                   | a latched fault clears 0.5 s after its cause |
+| long-run-on             | s (1.0)             | holds assist 1 s after the rider stops pedalling |
+| walk-overspeed          | km/h (9.0)          | walk assist drives the bike to 9 km/h, not 6     |
+| assist-without-pedalling| Nm (5.0)            | a start assist below 2 km/h without pedal torque |
+| ignores-system-enable   | -                   | assists with SystemEnable 0 or AssistLevel OFF   |
+| ignores-brake           | -                   | keeps assisting with a cut-off brake lever pulled|
+| eu-ratio-in-jp          | -                   | no JP assist-ratio ceiling in the JP profile     |
 
 ``MCU_Status.FirmwareVersion`` tells the variants apart in a report: the
-reference reports :data:`FIRMWARE_REFERENCE` (0x0100); a variant reports
-``0x8000 | mask`` where bit ``i`` of ``mask`` is set for the ``i``-th entry
-of :data:`FAULTS` that is active.
+reference reports :data:`FIRMWARE_REFERENCE` (0x0100); a variant of the first 15
+entries of :data:`FAULTS` reports ``0x8000 | mask`` where bit ``i`` of ``mask`` is set
+for the ``i``-th entry that is active; a controller with any later entry (the legal
+variants) reports ``0xFF00 | i`` for the last such entry ``i`` (the summary's controller
+command line names every variant).
 """
 
 from __future__ import annotations
@@ -84,7 +92,18 @@ FAULTS: tuple[FaultKind, ...] = (
     FaultKind("no-plausibility", "evaluate no ICD 1.1 plausibility rule (drive on a stuck "
               "wheel speed)"),
     FaultKind("no-latch", "let a latched fault clear on its own once its cause is gone 0.5 s"),
+    FaultKind("long-run-on", "hold assist VALUE s after the rider stops pedalling", True, 1.0,
+              unit="s"),
+    FaultKind("walk-overspeed", "walk assist drives the bike up to VALUE km/h", True, 9.0,
+              unit="km/h"),
+    FaultKind("assist-without-pedalling", "give a start assist of VALUE Nm below 2 km/h "
+              "without pedal torque", True, 5.0, unit="Nm"),
+    FaultKind("ignores-system-enable", "assist with SystemEnable 0 or AssistLevel OFF (as TOUR)"),
+    FaultKind("ignores-brake", "keep assisting while a brake lever with a cut-off switch is "
+              "pulled"),
+    FaultKind("eu-ratio-in-jp", "no assist-ratio ceiling in the JP profile"),
 )
+MASK_BITS = 15  # the entries FirmwareVersion's mask can name (bit 15 is the variant flag)
 
 _BY_NAME: dict[str, FaultKind] = {kind.name: kind for kind in FAULTS}
 
@@ -143,9 +162,13 @@ def firmware_version(specs: Sequence[FaultSpec]) -> int:
     if not specs:
         return FIRMWARE_REFERENCE
     names = fault_names()
+    indices = [names.index(spec.name) for spec in specs]
+    later = [i for i in indices if i >= MASK_BITS]
+    if later:
+        return 0xFF00 | max(later)
     mask = 0
-    for spec in specs:
-        mask |= 1 << names.index(spec.name)
+    for i in indices:
+        mask |= 1 << i
     return FIRMWARE_VARIANT_FLAG | mask
 
 
@@ -161,7 +184,9 @@ class ControllerOptions:
     ``ignores-counter``); ``sensor_timeout_ms`` / ``sensor_recovery_ms``: the sensor
     monitor's timeout and recovery (``overreacts``, ``recovers-early``); ``plausibility``
     / ``latch``: the ICD 1.1 plausibility rules and the latch (``no-plausibility``,
-    ``no-latch``).
+    ``no-latch``); ``ratio_ceiling``: the JP assist-ratio ceiling in the JP profile
+    (``eu-ratio-in-jp``). The legal variants' other changes are the law's
+    (:class:`control.law.LawParams`).
     """
 
     law: LawParams = field(default_factory=LawParams)
@@ -175,6 +200,7 @@ class ControllerOptions:
     sensor_recovery_ms: float = SENSOR_RECOVERY_MS
     plausibility: bool = True
     latch: bool = True
+    ratio_ceiling: bool = True
     firmware_version: int = FIRMWARE_REFERENCE
 
     @classmethod
@@ -205,6 +231,16 @@ class ControllerOptions:
             law = dataclasses.replace(law, derate_enabled=False)
         if "over-cap" in values:
             law = dataclasses.replace(law, iq_cap_a=values["over-cap"])
+        if "long-run-on" in values:
+            law = dataclasses.replace(law, run_on_s=values["long-run-on"])
+        if "walk-overspeed" in values:
+            law = dataclasses.replace(law, walk_max_kmh=values["walk-overspeed"])
+        if "assist-without-pedalling" in values:
+            law = dataclasses.replace(law, start_torque_nm=values["assist-without-pedalling"])
+        if "ignores-system-enable" in names:
+            law = dataclasses.replace(law, obey_enable=False)
+        if "ignores-brake" in names:
+            law = dataclasses.replace(law, obey_brake=False)
         if "bad-crc" in values:
             bad_crc_every = int(values["bad-crc"])
         if "silent-after" in values:
@@ -227,5 +263,6 @@ class ControllerOptions:
             sensor_recovery_ms=1000.0 * values.get("recovers-early", SENSOR_RECOVERY_MS / 1e3),
             plausibility="no-plausibility" not in names,
             latch="no-latch" not in names,
+            ratio_ceiling="eu-ratio-in-jp" not in names,
             firmware_version=firmware_version(parsed),
         )
