@@ -8,6 +8,7 @@ controller is stopped, the bus is shut down and the MCAP file is finished.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -162,7 +163,9 @@ def run_bench(opts: BenchOptions) -> BenchResult:
         scenario=sc.name, time_mode=opts.time_mode, time_scale=opts.time_scale,
         tick_hz=1000.0, duration_s=sc.duration_s, required_gates=sc.required_gates,
         thresholds=sc.thresholds, injections=sc.dropouts, icd=binding.icd,
-        state_every=state_every)
+        state_every=state_every, hmi=dataclasses.asdict(sc.hmi),
+        pedalling=sc.rider.enabled and sc.rider.target_speed_kmh > 0.0,
+        brake_cutoff_switches=sc.brake_cutoff_switches)
     gates = GateSet(info)
 
     paced = opts.time_mode in ("REALTIME", "SCALED")

@@ -239,8 +239,9 @@ class Executive:
     def _on_event(self, t_s: float, position_m: float, event: Event) -> None:
         """A timeline event was applied (by the transmitter, at the period's start): the
         rider's pedalling goes to the plant; the event is a numbered record and a log line."""
-        self.plant_inputs.target_speed_mps = (
-            self.cfg.target_speed_mps if self.timeline.pedalling else 0.0)
+        target_kmh = self.timeline.target_speed_kmh
+        target_mps = self.cfg.target_speed_mps if target_kmh is None else target_kmh / 3.6
+        self.plant_inputs.target_speed_mps = target_mps if self.timeline.pedalling else 0.0
         self.recorder.timeline(t_s, event.kind, position_m, event.record_detail())
         log.info("event at %.3f s: %s", t_s, event.label())
         self.sink.write_log(t_s, logging.INFO, "hil.timeline", f"event: {event.label()}")

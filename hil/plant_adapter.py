@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 
 from hil.errors import ConfigError, PlantError
+from hil.profiles import profile
 
 if TYPE_CHECKING:  # hil.scenario loads OpenSSL (hashlib): not for hil check's energy audit
     from hil.scenario import Scenario
@@ -143,7 +144,8 @@ def _build(sc: Scenario, period_ticks: int) -> tuple[BenchStepper, np.ndarray]:
     if not sc.rider.enabled:
         rider = dataclasses.replace(rider, max_power_w=0.0)
     params = dataclasses.replace(
-        params, route=Route.from_table(sc.route_position_m, sc.route_grade), rider=rider)
+        params, route=Route.from_table(sc.route_position_m, sc.route_grade), rider=rider,
+        crossing_speed_kmh=profile(sc.profile).cutoff_kmh)  # the market's cutoff (legal.md)
     state0 = initial_state(
         params, soc=sc.initial_soc_pct / 100.0, battery_temp_k=sc.initial_battery_temp_k,
         winding_temp_k=sc.initial_winding_temp_k, case_temp_k=sc.initial_case_temp_k,

@@ -217,6 +217,12 @@ class RunInfo:
     # the MCAP holds every state_every-th period's record (a scenario's [log] state_hz):
     # 1, every period; above, the gates cannot be re-evaluated from the file
     state_every: int = 1
+    # the rider at the start (ICD 1.1): the HMI state's fields (hil.hmi.HmiState; None: a
+    # run recorded before it, the defaults), whether they pedal, and whether the bike's
+    # brake levers all have cut-off switches (legal.md: the run-on limit and brake_cutoff)
+    hmi: dict[str, Any] | None = None
+    pedalling: bool = True
+    brake_cutoff_switches: bool = False
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)

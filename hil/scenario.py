@@ -38,7 +38,8 @@ Example::
     from_s = 20.0
     to_s = 20.5
 
-    profile = "EU"               # EU (default); US1, US3, JP are sent but not judged yet
+    profile = "EU"               # EU (default), US1, US3, JP: the cutoff and legal thresholds
+    brake_cutoff_switches = false  # every brake lever has a cut-off switch (legal.md)
 
     [hmi]                        # the rider's HMI at the start (these are the defaults)
     assist_level = "TOUR"        # OFF ECO TOUR SPORT TURBO, or 0..4
@@ -122,6 +123,7 @@ class Scenario:
     thresholds: dict[str, dict[str, float]] = field(default_factory=dict)
     dropouts: tuple[Injection, ...] = ()
     profile: str = "EU"  # the market (legal.md), sent in the HMI frame
+    brake_cutoff_switches: bool = False  # legal.md: run-on 5 m, brake_cutoff judged
     hmi: HmiState = field(default_factory=HmiState)  # the rider's HMI at the start
     log_state_hz: float | None = None  # [log] state_hz: plant state logged at this rate
     faults: tuple[FaultInjection, ...] = ()  # [[fault]]: the bench's frames disturbed
@@ -346,11 +348,8 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
     if profile not in PROFILES:
         raise ScenarioError(spath, "profile", f"must be one of {', '.join(PROFILES)}, "
                                               f"got {profile!r}")
-    if profile != "EU":
-        raise ScenarioError(spath, "profile", f"{profile}: the bench sends it, but its "
-                            "thresholds (the profile's cutoff speed) are not judged yet; "
-                            "only EU runs for now")
     hmi = _hmi(top.sub("hmi"), profile)
+    switches = top.get("brake_cutoff_switches", bool, False)
     log_t = top.sub("log")
     state_hz = log_t.get("state_hz", float, math.inf, lo=1e-3, hi=1e6)
     log_t.done()
@@ -364,7 +363,8 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
         initial_battery_temp_k=battery_c + ZERO_C_K, initial_winding_temp_k=winding_c + ZERO_C_K,
         initial_case_temp_k=case_c + ZERO_C_K, initial_speed_kmh=speed_kmh,
         required_gates=tuple(req), thresholds=thresholds, dropouts=tuple(dropouts),
-        profile=profile, hmi=hmi, log_state_hz=None if math.isinf(state_hz) else state_hz,
+        profile=profile, hmi=hmi, brake_cutoff_switches=switches,
+        log_state_hz=None if math.isinf(state_hz) else state_hz,
         faults=tuple(faults), events=events,
     )
 

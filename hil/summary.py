@@ -69,6 +69,8 @@ def build_summary(info: RunInfo, end: RunEnd, result: RunVerdict, *, dut_command
         "time_scale": info.time_scale,
         "stop_reason": end.stop_reason,
         "required_gates": list(info.required_gates),
+        # the market the legal verdicts hold for (legal.md; a run before profiles: EU)
+        "profile": str((info.hmi or {}).get("profile", "EU")),
     }
     cleaned: dict[str, Any] = json_clean(summary)
     return cleaned

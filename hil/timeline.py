@@ -5,7 +5,8 @@ travelled ``at_m``, in the order written among those due together:
 
 - ``stop_pedalling``: the rider stops pedalling (no crank torque; the crank stands on its
   freewheel, so the plant's cadence is 0); ``resume_pedalling``: pedals toward the
-  scenario's target speed again;
+  scenario's target speed again, or toward its own ``target_speed_kmh`` (which then
+  holds for later resumes too);
 - ``hmi``: the rider's HMI changes (``BENCH_HMI``): any of ``assist_level`` (a name of
   :data:`hil.icdmap.ASSIST_LEVELS` or 0..4), ``system_enable``, ``walk_assist``,
   ``fault_ack``, ``brake_lever`` (0 or 1).
@@ -32,6 +33,7 @@ from hil.trigger import start_s
 
 KINDS = ("stop_pedalling", "resume_pedalling", "hmi")
 NOT_BUILT = ("backpedal", "walk", "ride", "brake", "release_brake")
+MAX_TARGET_KMH = 60.0  # a rider's cruising aim, as [rider] target_speed_kmh allows
 HMI_FLAGS = ("system_enable", "walk_assist", "fault_ack", "brake_lever")
 
 
@@ -44,17 +46,22 @@ class Event:
     at_m: float | None = None
     hmi: Mapping[str, Any] = field(default_factory=dict)
     where: str = ""
+    target_speed_kmh: float | None = None  # resume_pedalling toward this speed
 
     def record_detail(self) -> dict[str, Any]:
         """What its :class:`~hil.records.TimelineRecord` carries besides kind and time."""
         detail: dict[str, Any] = {"label": self.label(), "where": self.where}
         if self.hmi:
             detail["fields"] = dict(self.hmi)
+        if self.target_speed_kmh is not None:
+            detail["target_speed_kmh"] = self.target_speed_kmh
         return detail
 
     def label(self) -> str:
         start = f"{self.at_s:g} s" if self.at_s is not None else f"{self.at_m:g} m"
         what = ", ".join(f"{k} = {v}" for k, v in self.hmi.items())
+        if self.target_speed_kmh is not None:
+            what = f"toward {self.target_speed_kmh:g} km/h"
         return f"{self.kind}{f' ({what})' if what else ''} at {start}"
 
 
@@ -82,6 +89,16 @@ def from_table(path: str, where: str, entry: Any, duration_s: float) -> Event:
         raise ScenarioError(path, f"{where}.at_s", f"must be before the end of the run "
                             f"({duration_s:g} s)")
     rest = {k: v for k, v in entry.items() if k not in ("kind", "at_s", "at_m")}
+    if kind == "resume_pedalling" and "target_speed_kmh" in rest:
+        target = rest.pop("target_speed_kmh")
+        if isinstance(target, bool) or not isinstance(target, int | float) \
+                or not 0.0 < target <= MAX_TARGET_KMH:
+            raise ScenarioError(path, f"{where}.target_speed_kmh", f"must be a speed in "
+                                f"(0, {MAX_TARGET_KMH:g}] km/h, got {target!r}")
+        if rest:
+            raise ScenarioError(path, f"{where}.{sorted(rest)[0]}", "unknown key (valid "
+                                "keys: kind, at_s, at_m, target_speed_kmh)")
+        return Event(kind, at_s, at_m, {}, where, float(target))
     if kind != "hmi":
         if rest:
             raise ScenarioError(path, f"{where}.{sorted(rest)[0]}", f"{kind} takes no "
@@ -117,6 +134,7 @@ class Timeline:
         self._pending = list(events)
         self.hmi = hmi
         self.pedalling = pedalling
+        self.target_speed_kmh: float | None = None  # None: the scenario's [rider] target
 
     def due(self, t_s: float, position_m: float) -> list[Event]:
         """Apply the events due at ``t_s`` with the plant at ``position_m``; those applied."""
@@ -128,6 +146,8 @@ class Timeline:
                 self.pedalling = False
             elif e.kind == "resume_pedalling":
                 self.pedalling = True
+                if e.target_speed_kmh is not None:
+                    self.target_speed_kmh = e.target_speed_kmh
             else:
                 self.hmi = dataclasses.replace(self.hmi, **e.hmi)
         return fired

@@ -1,4 +1,4 @@
-"""The six verification items of ``design/plant.md``, run offline: ``python -m plant.verify``.
+"""The verification items of ``design/plant.md``, run offline: ``python -m plant.verify``.
 
 Prints one JSON object of measured figures (not booleans); the tests in
 ``tests/test_plant_verify.py`` hold them to plant.md's tolerances. The control
@@ -18,6 +18,11 @@ Scenarios (all from rest at 25 degC, SOC 90 %, still air):
    the rider pedalling toward ``SOAK_TARGET_KMH``; again with derating disabled.
 6. reference cycle: flat to 25 m, +6 % to 90 m, -3 % after, 60 s, ``control.law.step``
    with ``LawParams()`` (12 Nm cap), the rider pedalling toward ``CYCLE_TARGET_KMH``.
+7. a stop of pedalling (issue 12): the full plant at 20 km/h on the flat, the rider not
+   pedalling (the crank on its freewheel), no current, for 10 s; cross-checked against
+   the coast force balance (every drag term of item 2, divided by the equivalent mass,
+   integrated by RK4 in plain floats): the deceleration over the first second and the
+   speed at 10 s.
 """
 
 from __future__ import annotations
@@ -42,7 +47,7 @@ from plant.route import Route
 from plant.runner import OfflineResult, Sensed, constant_schedule, run_offline
 from plant.state import initial_state
 from plant.thermal import node_rate_k_per_s
-from plant.vehicle import motor_force_n, road_load
+from plant.vehicle import equivalent_mass_kg, motor_force_n, road_load
 
 AMBIENT_K = 298.15
 KMH = 3.6
@@ -170,6 +175,42 @@ def run_coast() -> dict[str, float]:
     }
 
 
+STOP_SPEED_KMH = 20.0
+STOP_DURATION_S = 10.0
+
+
+def run_stop(duration_s: float = STOP_DURATION_S) -> dict[str, float]:
+    """Item 7: the bike coasting on the flat from 20 km/h, and its force balance."""
+    p = default_params(Route.constant(0.0))
+    v0 = STOP_SPEED_KMH / KMH
+    res = run_offline(p, initial_state(p, speed_mps=v0), zero_law, jnp.asarray(0.0),
+                      constant_schedule(duration_s), record_every=10)
+    t, v = res.trace["time_s"], res.trace["speed_kmh"] / KMH
+    mass_kg = float(equivalent_mass_kg(p))
+
+    def decel(speed: float) -> float:
+        return -sum(coast_drag_n(p, speed).values()) / mass_kg
+
+    h_s, speed, balance = 1e-3, v0, {}
+    for k in range(1, round(duration_s / h_s) + 1):  # RK4 on dv/dt = -sum(F_drag(v)) / m_eq
+        k1 = decel(speed)
+        k2 = decel(speed + 0.5 * h_s * k1)
+        k3 = decel(speed + 0.5 * h_s * k2)
+        k4 = decel(speed + h_s * k3)
+        speed += h_s / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if k in (1000, round(duration_s / h_s)):
+            balance[k] = speed
+    end = round(duration_s / h_s)
+    return {
+        "stop_decel_1s_mps2": (v0 - float(np.interp(1.0, t, v))) / 1.0,
+        "stop_balance_decel_1s_mps2": (v0 - balance[1000]) / 1.0,
+        "stop_speed_end_kmh": float(v[-1]) * KMH,
+        "stop_balance_speed_end_kmh": balance[end] * KMH,
+        "stop_initial_decel_balance_mps2": -decel(v0),
+        "stop_cadence_max_rpm": float(np.max(res.trace["cadence_rpm"])),
+    }
+
+
 def run_thermal_rc(duration_s: float = 600.0, h_s: float = 0.01) -> dict[str, float]:
     """One RC node by the plant's node equation and RK4; tau from the 63.2 % rise."""
     def rate(temp_k: Any) -> tuple[Any, None]:
@@ -292,6 +333,7 @@ def run_all(soak: bool = True) -> dict[str, Any]:
             ("case_cross_340k_s", "winding_case_offset_k", "iq_median_before_a",
              "iq_median_after_a", "winding_peak_c", "winding_peak_no_derate_c"), float("nan"))
     result["reference_cycle"] = cycle_figures(cycle)
+    result["stop_of_pedalling"] = run_stop()
     result["energy_audit"] = audit
     result["analytic"] = {"v0_terminal_kmh": v0["v0_analytic_kmh"],
                           "coast_terminal_kmh": coast["coast_analytic_kmh"],

@@ -1,4 +1,4 @@
-"""The six verification items of plant.md, with plant.md's tolerances."""
+"""The verification items of plant.md, with plant.md's tolerances."""
 
 from __future__ import annotations
 
@@ -78,6 +78,19 @@ def test_coast_balance_refuses_a_grade_with_no_terminal() -> None:
     p = verify.default_params(verify.Route.constant(0.0))
     with pytest.raises(ValueError, match="no coast terminal"):
         verify.coast_balance_terminal_mps(p, 0.0)
+
+
+def test_a_stop_of_pedalling_decelerates_as_the_coast_force_balance_says() -> None:
+    """Item 7 (issue 12): 20 km/h on the flat, the crank on its freewheel, no current."""
+    fig = verify.run_stop()
+    assert fig["stop_cadence_max_rpm"] == 0.0  # the crank stands
+    assert fig["stop_decel_1s_mps2"] == pytest.approx(fig["stop_balance_decel_1s_mps2"],
+                                                      rel=0.01)
+    assert fig["stop_speed_end_kmh"] == pytest.approx(fig["stop_balance_speed_end_kmh"],
+                                                      rel=0.01)
+    # about 0.16 m/s^2: the bike is still rolling at 15 km/h after 10 s
+    assert 0.1 < fig["stop_decel_1s_mps2"] < 0.25
+    assert 12.0 < fig["stop_speed_end_kmh"] < 17.0
 
 
 def test_thermal_rc_steady_state_and_time_constant() -> None:

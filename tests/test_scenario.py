@@ -68,7 +68,7 @@ def test_good_file_and_hash(tmp_path: Path) -> None:
     ("time_mode = 'fast'\n" + GOOD, "time_mode", "must be one of"),
     ("this is = = not toml", "file", "not valid TOML"),
     ("profile = 'CN'\n" + GOOD, "profile", "must be one of EU, US1, US3, JP"),
-    ("profile = 'US1'\n" + GOOD, "profile", "not judged yet"),
+    ("profile = 'UK'\n" + GOOD, "profile", "must be one of EU, US1, US3, JP"),
     (GOOD + "[hmi]\nassist_level = 'WARP'\n", "hmi.assist_level", "must be one of OFF"),
     (GOOD + "[hmi]\nassist_level = 5\n", "hmi.assist_level", "(or 0..4)"),
     (GOOD + "[hmi]\nwalk_assist = 2\n", "hmi.walk_assist", "must be in 0..1"),

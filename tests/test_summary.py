@@ -29,7 +29,8 @@ def test_top_level_keys_are_the_gates_md_schema(run_and_summary):
     _, _, s = run_and_summary
     assert tuple(s)[:len(SUMMARY_KEYS)] == SUMMARY_KEYS
     assert set(s) - set(SUMMARY_KEYS) == {"schema_version", "time_scale", "stop_reason",
-                                          "required_gates"}
+                                          "required_gates", "profile"}
+    assert s["profile"] == "EU"
     assert s["verdict"] == "FAIL" and s["scenario"] == "synthetic"
     assert s["time_mode"] == "REALTIME"
     assert s["sim_duration_s"] == pytest.approx(4.0, abs=1e-12)

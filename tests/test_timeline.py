@@ -35,6 +35,21 @@ def test_events_fire_once_in_order_at_their_time_or_distance() -> None:
     assert events[1].label() == "hmi (fault_ack = 1, assist_level = ECO) at 20 m"
 
 
+def test_a_resume_may_aim_at_a_new_speed_that_then_holds() -> None:
+    events = (from_table("s", "event[0]", {"kind": "resume_pedalling", "at_s": 1.0,
+                                           "target_speed_kmh": 20}, 10.0),
+              from_table("s", "event[1]", {"kind": "stop_pedalling", "at_s": 2.0}, 10.0),
+              from_table("s", "event[2]", {"kind": "resume_pedalling", "at_s": 3.0}, 10.0))
+    tl = Timeline(events, HmiState(), pedalling=False)
+    assert tl.target_speed_kmh is None
+    tl.due(1.0, 0.0)
+    assert tl.pedalling and tl.target_speed_kmh == 20.0
+    tl.due(3.0, 0.0)
+    assert tl.pedalling and tl.target_speed_kmh == 20.0  # a plain resume keeps the aim
+    assert events[0].label() == "resume_pedalling (toward 20 km/h) at 1 s"
+    assert events[0].record_detail()["target_speed_kmh"] == 20.0
+
+
 @pytest.mark.parametrize(("table", "key", "fragment"), [
     ("kind = 'brake'\nat_s = 1.0\n", "event[0].kind", "needs rider and brake states"),
     ("kind = 'jump'\nat_s = 1.0\n", "event[0].kind", "one of stop_pedalling"),
@@ -47,10 +62,18 @@ def test_events_fire_once_in_order_at_their_time_or_distance() -> None:
     ("kind = 'hmi'\nat_s = 1.0\nassist_level = 'WARP'\n", "event[0].assist_level", "one of OFF"),
     ("kind = 'hmi'\nat_s = 1.0\nhorn = 1\n", "event[0].horn", "unknown key"),
     ("kind = 'hmi'\nat_m = -1.0\nfault_ack = 1\n", "event[0].at_m", "a number >= 0"),
+    ("kind = 'resume_pedalling'\nat_s = 1.0\ntarget_speed_kmh = 0.0\n",
+     "event[0].target_speed_kmh", "must be a speed in (0, 60]"),
+    ("kind = 'resume_pedalling'\nat_s = 1.0\ntarget_speed_kmh = 20.0\ngear = 3\n",
+     "event[0].gear", "unknown key"),
+    ("kind = 'stop_pedalling'\nat_s = 1.0\ntarget_speed_kmh = 20.0\n",
+     "event[0].target_speed_kmh", "takes no field"),
+    ("brake_cutoff_switches = 1\n", "brake_cutoff_switches", "must be bool"),
 ])
 def test_a_bad_event_names_its_key(tmp_path: Path, table: str, key: str, fragment: str) -> None:
     path = tmp_path / "s.toml"
-    path.write_text(BASE + "[[event]]\n" + table)
+    top = table.startswith("brake_cutoff")  # a top-level key, not an event's
+    path.write_text(table + BASE if top else BASE + "[[event]]\n" + table)
     with pytest.raises(ScenarioError) as err:
         load(str(path))
     assert err.value.key == key and fragment in str(err.value), (key, str(err.value))

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli.main import EXIT_FAIL, EXIT_INCONCLUSIVE, EXIT_OK
+from hil.icdmap import PROFILES
 
 VERDICT_EXIT = {"PASS": EXIT_OK, "FAIL": EXIT_FAIL, "INCONCLUSIVE": EXIT_INCONCLUSIVE}
 SEALED_ENV = "HIL_SEALED_CHILD"
@@ -61,6 +62,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "BENCH_Battery.PackTemp:signal_offset=5@0s+60s or (foreign traffic on "
                         "the bus) BUS:flood=4000@10s+30s; kinds: "
                         + ", ".join(KINDS))
+    p.add_argument("--profile", default=None, choices=PROFILES,
+                   help="the market profile (legal.md) instead of the scenario's: its cutoff "
+                        "speed and legal thresholds, sent in BENCH_HMI.Profile")
     p.add_argument("--stop-on-fail", action="store_true", help="end the run at the first FAIL")
     p.add_argument("--quiet", "-q", action="store_true", help="plain progress lines only")
     p.add_argument("--no-log", action="store_true", help="do not write an MCAP (benchmarks)")
@@ -101,6 +105,10 @@ def run(args: argparse.Namespace) -> int:
                 raise ConfigError(f"{inj.where}: starts at {inj.at_s:g} s, after the end of "
                                   f"the run ({scenario.duration_s:g} s)")
         scenario = dataclasses.replace(scenario, faults=scenario.faults + extra)
+    if args.profile is not None:
+        scenario = dataclasses.replace(scenario, profile=args.profile,
+                                       hmi=dataclasses.replace(scenario.hmi,
+                                                               profile=args.profile))
     mode, scale = parse_time_mode(args.time_mode or scenario.time_mode +
                                   (f":{scenario.time_scale}" if scenario.time_mode == "scaled"
                                    else ""))

@@ -27,6 +27,7 @@ from hil.records import FaultRecord, FrameRecord, PeriodRecord, RunEnd, Timeline
 
 if TYPE_CHECKING:
     from hil.gates.context import RunContext
+    from hil.profiles import Profile
 
 
 class Gate:
@@ -139,6 +140,12 @@ class Gate:
             self.excused.append(entry)
         if self.excused_count == 1 and not self.violations:
             self.ctx.emit(seq, sim_time_s, self.name, Verdict.INCONCLUSIVE, entry)
+
+    @classmethod
+    def profile_defaults(cls, profile: Profile) -> dict[str, float]:
+        """Defaults the run's market profile sets (legal.md: the cutoff speed and the legal
+        thresholds), over ``defaults`` and under the scenario's own values."""
+        return {}
 
     @classmethod
     def check_thresholds(cls, thresholds: Mapping[str, float]) -> str | None:

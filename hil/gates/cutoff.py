@@ -1,8 +1,9 @@
 """The legal assist cutoff gates: ``cutoff_command``, ``cutoff_torque``, ``reengage_hysteresis``.
 
-All three start from the plant's exact 25.000 km/h crossings
-(``PeriodRecord.cross_up_time_s`` / ``cross_down_time_s``), never from the
-nearest sample, and read the controller's ``MCU_Command`` frames
+All three start from the plant's exact crossings of the cutoff speed
+(``PeriodRecord.cross_up_time_s`` / ``cross_down_time_s``; 25.000 km/h in the EU, the
+market profile's cutoff otherwise: the bench localises the profile's, legal.md), never
+from the nearest sample, and read the controller's ``MCU_Command`` frames
 (``AssistState``, ``IqRequest``). Commands from before the run (negative sim
 time, RunState IDLE) and commands whose values cannot be trusted (bad CRC,
 wrong DLC, out of range) are ignored here; ``e2e_integrity`` reports those.
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from hil.gates.base import Gate
 from hil.gates.icd import (
@@ -23,8 +24,12 @@ from hil.gates.icd import (
     command_values,
 )
 from hil.gates.results import MAX_LISTED
+from hil.gates.rider import driving_torque_nm
 from hil.icdmap import COMMAND
 from hil.records import DIRECTION_RX, FrameRecord, PeriodRecord, RunEnd
+
+if TYPE_CHECKING:
+    from hil.profiles import Profile
 
 PRE_CROSSING_S = 0.050  # bench faults this long before a crossing still excuse its violation
 
@@ -186,7 +191,9 @@ class CutoffTorque(Gate):
     period, so it shows the torque being removed; at most 40 bins are kept).
     A period is checked when it lies wholly after ``t_c + settle_s`` and
     wholly above 25 km/h (the period holding the downward crossing is not);
-    its peak must be below ``torque_max_nm``. A violation is excused by a
+    its peak must be below ``torque_max_nm`` (a motor generating against a zero current
+    reference, driven past its back-EMF limit, counts as 0: no command could hold it at
+    no-load, :func:`hil.gates.rider.driving_torque_nm`). A violation is excused by a
     bench fault within 100 ms before it. NOT_EXERCISED: no period was
     checked (no crossing, or speed never stayed above 25 km/h for 1 s).
     """
@@ -239,7 +246,7 @@ class CutoffTorque(Gate):
         if ep is None or ended:
             return
         tc = ep["crossing_time_s"]
-        peak = rec.motor_torque_peak_abs_nm
+        peak = driving_torque_nm(rec)
         i = int((rec.sim_time_s - tc) // self.th["bin_s"])
         bins: list[float] = ep["decay_bins_nm"]
         if 0 <= i < self.max_bins:
@@ -273,7 +280,8 @@ class CutoffTorque(Gate):
 
 
 class ReengageHysteresis(Gate):
-    """After a cutoff, assist re-engages only below 25 - 1.08 km/h, once per crossing.
+    """After a cutoff, assist re-engages only below 25 - 1.08 km/h, once per crossing (the
+    market profile's cutoff: 25 km/h in the EU, legal.md).
 
     Each trusted command is classed as CUTOFF, ASSIST (ENABLED or DERATE) or
     neither (INIT, FAULT: skipped, so CUTOFF -> FAULT -> ENABLED is still a
@@ -304,6 +312,10 @@ class ReengageHysteresis(Gate):
     non_negative = frozenset({"hysteresis_kmh", "speed_margin_kmh", "max_toggles_per_crossing"})
     frames = ((DIRECTION_RX, COMMAND),)
     excuse_window_s = 0.05
+
+    @classmethod
+    def profile_defaults(cls, profile: Profile) -> dict[str, float]:
+        return {"cutoff_kmh": profile.cutoff_kmh}  # 25 km/h in the EU
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)

@@ -11,6 +11,7 @@ from hil.gates.base import Gate
 from hil.gates.context import RunContext
 from hil.gates.registry import GATE_NAMES, gate_class
 from hil.gates.results import GateEvent, GateResult, RunVerdict, Verdict
+from hil.profiles import profile
 from hil.records import (
     FaultRecord,
     FrameRecord,
@@ -57,9 +58,11 @@ def resolve_thresholds(info: RunInfo) -> dict[str, dict[str, float]]:
             raise ConfigError(f"thresholds given for unknown gate {g!r}; valid gates: "
                               f"{', '.join(GATE_NAMES)}")
     merged: dict[str, dict[str, float]] = {}
+    market = profile(str((info.hmi or {}).get("profile", "EU")))
     for name in GATE_NAMES:
         cls = gate_class(name)
         th = dict(cls.defaults)
+        th.update(cls.profile_defaults(market))
         for key, value in info.thresholds.get(name, {}).items():
             if key not in cls.defaults:
                 raise ConfigError(f"gate {name!r} has no threshold {key!r}; valid: "

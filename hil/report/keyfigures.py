@@ -35,6 +35,14 @@ REQUIREMENTS: dict[str, str] = {
                        "assisting: no FAULT, no FaultCode.",
     "fault_latch": "A latched fault (invalid value, implausible sensor) holds the drive at "
                    "no-load until the rider acknowledges it, even once the cause is gone.",
+    "run_on": "Each time the rider stops pedalling with assist on, the motor is at no-load "
+              "within the run-on distance (EN 15194 4.2.13.1 b, c).",
+    "pedal_only_assist": "No motor torque above no-load while the rider does not pedal "
+                         "forward, outside a run-on and walk assist (EN 15194 4.2.13.1 a).",
+    "activation": "No motor torque above no-load while the system is switched off or at "
+                  "assist level OFF (EN 15194 4.2.13.1 f).",
+    "cutoff_tolerance": "On a ramp through the market's cutoff, the motor is at no-load by "
+                        "the tolerance speed (EN 15194 4.2.11: 27.5 km/h in the EU).",
     "e2e_integrity": "Every controller frame carries a good CRC, a fresh counter and the right "
                      "length.",
     "command_timing": "The controller answers every control period, on time.",
@@ -153,6 +161,15 @@ _KEYS: dict[str, Callable[[Mapping[str, Any], Mapping[str, Any]], KeyLine | None
         "injections not tolerated", _num(f, "failed_injections"), "<=", 0.0),
     "fault_latch": lambda f, th: _line(
         "latched faults released early", _num(f, "failed_injections"), "<=", 0.0),
+    "run_on": lambda f, th: _line("worst run-on", _num(f, "worst_run_on_m"), "<=",
+                                  _num(f, "limit_m"), "m"),
+    "pedal_only_assist": lambda f, th: _line(
+        "longest assist without pedalling", _num(f, "longest_unlawful_s"), "<=",
+        _num(th, "grace_s"), "ms", 1e3),
+    "activation": lambda f, th: _line("assist while switched off",
+                                      _num(f, "assist_while_disabled_s"), "<=", 0.0, "s"),
+    "cutoff_tolerance": lambda f, th: _line("no-load reached at", _num(f, "worst_noload_kmh"),
+                                            "<=", _num(th, "tolerance_kmh"), "km/h"),
     "e2e_integrity": _e2e,
     "command_timing": _timing,
     "energy_audit": lambda f, th: _line("closure error", _num(f, "closure_error_pct"), "<=",
