@@ -169,6 +169,7 @@ class Executive:
                                        hmi=hmi, hmi_state=config.hmi,
                                        injector=injector_for(config.faults, codec, self.recorder),
                                        position_col=stepper.index.get("position_m"),
+                                       columns=stepper.index,
                                        timeline=self.timeline if config.events else None,
                                        on_event=self._on_event)
         self.housekeeper = Housekeeper(

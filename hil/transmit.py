@@ -14,7 +14,7 @@ again for the new row with the same counters (:meth:`Transmitter.reprepare`).
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import can
@@ -49,7 +49,8 @@ class Transmitter:
                  clock: ClockSignals | None, dropouts: DropoutPlan, commands: CommandTracker, *,
                  time_mode: str, time_scale: int, hmi: HmiSignals | None = None,
                  hmi_state: HmiState | None = None, injector: Injector | None = None,
-                 position_col: int | None = None, timeline: Timeline | None = None,
+                 position_col: int | None = None, columns: Mapping[str, int] | None = None,
+                 timeline: Timeline | None = None,
                  on_event: Callable[[float, float, Event], None] | None = None) -> None:
         self.codec, self.port, self.schedule, self.mapper = codec, port, schedule, mapper
         self.clock = clock
@@ -61,6 +62,10 @@ class Transmitter:
         self.timeline = timeline
         self.on_event = on_event  # (t_s, position_m, event) for each timeline event applied
         self._position_col = position_col
+        # the plant output columns the injections' when conditions read (name -> column)
+        cols = columns or {}
+        wanted = injector.condition_outputs if injector is not None else ()
+        self._condition_cols = {name: cols[name] for name in wanted if name in cols}
         self.dropouts, self.commands = dropouts, commands
         self.time_mode, self.time_scale = time_mode, time_scale
 
@@ -108,7 +113,8 @@ class Transmitter:
     def update_injections(self, t_s: float, row: np.ndarray) -> None:
         """Start and end the fault injections due by ``t_s`` (idempotent)."""
         if self.injector is not None:
-            self.injector.update(t_s, self._position_m(row))
+            outputs = {name: float(row[i]) for name, i in self._condition_cols.items()}
+            self.injector.update(t_s, self._position_m(row), outputs)
 
     def update_timeline(self, t_s: float, row: np.ndarray) -> None:
         """Apply the timeline's events due by ``t_s``: the HMI frame says the new state from

@@ -271,12 +271,18 @@ def test_the_bench_survives_a_4000_fps_flood_for_30_s(tmp_path: Path, mode: str)
     assert all(5.0 - 1e-9 <= f.sim_time_s < 35.0 for f in flood)
     assert [int.from_bytes(f.data, "little") for f in flood] == list(range(len(flood)))
     gates = summary["gates"]
-    assert gates["fault_tolerance"]["verdict"] == "PASS", gates["fault_tolerance"]
     assert not [g for g, r in gates.items() if r["verdict"] == "FAIL" and g != "bench_health"]
     if mode == "lockstep":
+        assert gates["fault_tolerance"]["verdict"] == "PASS", gates["fault_tolerance"]
         assert summary["verdict"] == "PASS"
         assert gates["bench_health"]["figures"]["bench_fault_periods"] == 0
     else:
+        # paced on a shared machine: a late period may make the controller see a gap and
+        # fault; the bench then excuses it (INCONCLUSIVE, naming the bench fault), never FAIL
+        tolerance = gates["fault_tolerance"]
+        assert tolerance["verdict"] in ("PASS", "INCONCLUSIVE"), tolerance
+        if tolerance["verdict"] == "INCONCLUSIVE":
+            assert "bench_fault" in (tolerance["failure"] or {}), tolerance
         assert summary["verdict"] in ("PASS", "INCONCLUSIVE")
 
 

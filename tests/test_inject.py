@@ -212,6 +212,26 @@ def test_a_start_at_a_distance_begins_when_the_plant_gets_there() -> None:
     assert [k for k, n in enumerate(sent) if n == 0] == [21, 22, 23]
 
 
+def test_a_start_on_a_condition_begins_in_the_first_period_it_holds() -> None:
+    tx = Codec.load()
+    events: list[tuple[float, str]] = []
+    inj = from_table({"kind": "drop", "message": "BENCH_Wheel", "when": "speed_kmh >= 24.5",
+                      "duration_s": 0.03}, "fault[0]")
+    assert inj.when is not None and str(inj.when) == "speed_kmh >= 24.5"
+    assert inj.label() == "drop on BENCH_Wheel at speed_kmh >= 24.5 for 0.03 s"
+    injector = Injector([inj], tx, lambda t, e, d: events.append((round(t, 3), e)))
+    assert injector.condition_outputs == ("speed_kmh",)
+    sent = []
+    for k in range(40):
+        speed = 20.0 + 0.25 * k  # 24.5 km/h at k = 18; falling back later changes nothing
+        injector.update(k * 0.01, 0.0, {"speed_kmh": speed if k < 25 else 0.0})
+        sent.append(len(injector.frames("BENCH_Wheel", dict(WHEEL), k * 0.01)))
+    assert events == [(0.18, "start"), (0.21, "end")]
+    assert [k for k, n in enumerate(sent) if n == 0] == [18, 19, 20]
+    assert parse("BENCH_Wheel:drop@speed_kmh>24+0.2s").when == inj.when.__class__(
+        "speed_kmh", ">", 24.0)
+
+
 @pytest.mark.parametrize(("text", "fragment"), [
     ("BENCH_Wheel:crc@12s+0.3s", None),
     ("BENCH_Battery.PackTemp:signal_offset=5@0s+60s", None),
@@ -232,6 +252,10 @@ def test_a_start_at_a_distance_begins_when_the_plant_gets_there() -> None:
     ("BENCH_Wheel:dlc=9@1s+1s", "0..8 bytes"),
     ("BENCH_Wheel:crc=x@1s+1s", "'x' is not an integer"),
     ("BENCH_Wheel:crc@1s+0s", "must be above 0"),
+    ("BENCH_Wheel:drop@speed_kmh>24+0.2s", None),
+    ("BENCH_Motor:crc@case_temp_k>=340.5+1s", None),
+    ("BENCH_Wheel:drop@speed_kmh=24+0.2s", "expected MESSAGE"),
+    ("BENCH_Wheel:drop@warp>24+0.2s", "'warp' is not a plant output"),
 ])
 def test_the_command_line_grammar(text: str, fragment: str | None) -> None:
     if fragment is None:
@@ -310,7 +334,13 @@ def test_a_scenario_fault_table_names_its_key(tmp_path: Path) -> None:
             ("kind = 'crc'\nmessage = 'BENCH_Wheel'\nat_s = 1.0\nduration_s = 1.0\nsigma = 1\n",
              "fault[0].sigma", "crc takes every"),
             ("kind = 'crc'\nmessage = 'BENCH_Wheel'\nduration_s = 1.0\n", "fault[0]",
-             "exactly one of at_s and at_m"),
+             "exactly one of at_s, at_m and when"),
+            ("kind = 'drop'\nmessage = 'BENCH_Wheel'\nwhen = 'speed > 3'\nduration_s = 1.0\n",
+             "fault[0].when", "'speed' is not a plant output"),
+            ("kind = 'drop'\nmessage = 'BENCH_Wheel'\nwhen = 'speed_kmh = 3'\n"
+             "duration_s = 1.0\n", "fault[0].when", "expected OUTPUT OP NUMBER"),
+            ("kind = 'drop'\nmessage = 'BENCH_Wheel'\nwhen = 'speed_kmh > 3'\nat_s = 1.0\n"
+             "duration_s = 1.0\n", "fault[0]", "exactly one of at_s, at_m and when"),
             ("kind = 'crc'\nmessage = 'BENCH_Wheel'\nat_s = 11.0\nduration_s = 1.0\n",
              "fault[0].at_s", "before the end of the run"),
             ("kind = 'crc'\nmessage = 'BENCH_Wheel'\nat_s = 1.0\nduration_s = 1.0\n"
@@ -337,13 +367,23 @@ def test_a_run_logs_each_injection_and_sends_the_frames_as_disturbed(tmp_path: P
             "--controller", "hil-controller", "--interface", "udp_multicast",
             "--channel", "239.74.163.9", "--time-mode", "lockstep", "--out", str(tmp_path / "o"),
             "--quiet", "--no-report", "--fault", "BENCH_Wheel.WheelSpeed:signal_invalid@3s+0.03s",
-            "--fault", "BENCH_Pedal:drop@4s+0.03s"]
+            "--fault", "BENCH_Pedal:drop@4s+0.03s",
+            "--fault", "BENCH_Battery:drop@speed_kmh>8+0.3s"]
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=300,
                           stdin=subprocess.DEVNULL)
     assert (tmp_path / "o" / "summary.json").exists(), proc.stdout + proc.stderr
     log = read_run(tmp_path / "o" / "f.mcap")
+    # the condition: the first period whose latest plant record says more than 8 km/h
+    on_condition = [e for e in log.fault_events if e["injection"]["message"] == "BENCH_Battery"]
+    assert [e["event"] for e in on_condition] == ["start", "end"]
+    start = on_condition[0]["sim_time_s"]
+    before = [p for p in log.periods if p.sim_time_s <= start + 1e-9]
+    assert before[-1].speed_kmh > 8.0 >= before[-2].speed_kmh
+    assert on_condition[1]["sim_time_s"] == pytest.approx(start + 0.3)
+    assert on_condition[0]["injection"]["when"] == {"output": "speed_kmh", "op": ">",
+                                                    "value": 8.0}
     assert [(e["event"], round(e["sim_time_s"], 3), e["injection"]["kind"])
-            for e in log.fault_events] == [
+            for e in log.fault_events if e not in on_condition] == [
         ("start", 2.0, "crc"), ("end", 2.05, "crc"),
         ("start", 3.0, "signal_invalid"), ("end", 3.03, "signal_invalid"),
         ("start", 4.0, "drop"), ("end", 4.03, "drop")]

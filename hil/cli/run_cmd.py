@@ -57,8 +57,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "bench's own, dbc/ebike.binding.toml); check it with hil dbc --binding")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="disturb a bench frame (repeatable; faults.md, docs/faults.md): "
-                        "MESSAGE[.SIGNAL]:KIND[=VALUE][,PARAM=VALUE...]@STARTs|STARTm+"
-                        "DURATIONs, e.g. BENCH_Wheel:crc@12s+0.3s or "
+                        "MESSAGE[.SIGNAL]:KIND[=VALUE][,PARAM=VALUE...]@STARTs|STARTm|"
+                        "OUTPUT>VALUE+DURATIONs, e.g. BENCH_Wheel:crc@12s+0.3s, "
+                        "BENCH_Wheel:drop@speed_kmh>24+0.2s or "
                         "BENCH_Battery.PackTemp:signal_offset=5@0s+60s or (foreign traffic on "
                         "the bus) BUS:flood=4000@10s+30s; kinds: "
                         + ", ".join(KINDS))

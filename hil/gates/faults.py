@@ -23,7 +23,10 @@ from hil.gates.injection import EPS_S, IQ_ZERO_A, InjectionGate, InjectionRow
 from hil.inject.expect import BY_RULE, REACT, TOLERATE
 from hil.records import FaultRecord
 
-PEDALLING_NM = 2.0  # icd.md 1.1: assist is due only while PedalTorque > 2 Nm
+# icd.md 1.1: assist is due only while PedalTorque > 2 Nm; the controller reads it one
+# period late and in 0.01 Nm steps, so "the rider pushes" is judged 0.5 Nm above that (a
+# controller dropping assist at a rider torque of 2.003 Nm it saw as 2.00 obeys the ICD)
+PEDALLING_NM = 2.5
 AFTER_S = 0.5  # faults.md: tolerance is judged during the injection and 0.5 s after
 
 
@@ -166,8 +169,9 @@ class FaultTolerance(InjectionGate):
 
     "Assist interrupted": a valid command with ``|IqRequest| < 0.005 A`` in a state
     other than CUTOFF or DERATE (the legal and thermal reasons for zero) while the
-    rider pushes the pedal (the plant's PedalTorque above 2 Nm, icd.md 1.1's pedal-only
-    threshold) and the last command before the injection was assisting. A violation
+    rider pushes the pedal (the plant's PedalTorque above 2.5 Nm: icd.md 1.1's pedal-only
+    threshold of 2 Nm and a margin for the sensor's period of latency and its 0.01 Nm
+    steps) and the last command before the injection was assisting. A violation
     is excused by a bench fault in the 50 ms before it.
     """
 

@@ -140,12 +140,21 @@ class Injector:
         return tuple(st.inj for st in self._states)
 
     # ---------------------------------------------------------------- timing
-    def update(self, t_s: float, position_m: float) -> None:
-        """The period at sim time ``t_s`` with the plant at ``position_m``: starts and ends."""
+    @property
+    def condition_outputs(self) -> tuple[str, ...]:
+        """The plant outputs the injections' ``when`` conditions read."""
+        return tuple(dict.fromkeys(st.inj.when.output for st in self._states
+                                   if st.inj.when is not None))
+
+    def update(self, t_s: float, position_m: float,
+               outputs: Mapping[str, float] | None = None) -> None:
+        """The period at sim time ``t_s`` with the plant at ``position_m`` (and its latest
+        ``outputs``, for the ``when`` conditions): starts and ends."""
         for st in self._states:
             inj = st.inj
             if st.start_s is None:
-                st.start_s = start_s(inj.at_s, inj.at_m, t_s, position_m)
+                met = inj.when is not None and outputs is not None and inj.when.met(outputs)
+                st.start_s = start_s(inj.at_s, inj.at_m, t_s, position_m, met)
                 if st.start_s is not None:
                     self._event(st.start_s, "start", st)
             if (st.start_s is not None and not st.ended
@@ -310,11 +319,14 @@ def _no_overlap(injections: Sequence[FaultInjection]) -> None:
     (a second CRC flip restores the CRC, a frozen counter re-encodes a forced value away)."""
     if len(injections) < 2:
         return
-    by_distance = [i for i in injections if i.at_m is not None]
+    by_distance = [i for i in injections if i.at_s is None]
     if by_distance:
-        raise InjectionError(f"{by_distance[0].where}.at_m", f"{by_distance[0].message} has "
-                             f"{len(injections)} injections and this one starts at a distance: "
-                             "they could overlap; start them at times (at_s)")
+        first = by_distance[0]
+        key = "at_m" if first.at_m is not None else "when"
+        raise InjectionError(f"{first.where}.{key}", f"{first.message} has "
+                             f"{len(injections)} injections and this one starts at a "
+                             f"{'distance' if key == 'at_m' else 'condition'}: they could "
+                             "overlap; start them at times (at_s)")
     spans = sorted(injections, key=lambda i: i.at_s or 0.0)
     for a, b in itertools.pairwise(spans):
         assert a.at_s is not None and b.at_s is not None

@@ -7,14 +7,20 @@ from ``hil run --fault SPEC`` (:func:`parse`), in the grammar
 
     MESSAGE[.SIGNAL]:KIND[=VALUE][,PARAM=VALUE...]@START+DURATION
 
-where START is ``12s`` (sim time) or ``150m`` (distance travelled), DURATION
-``0.3s``, and VALUE the kind's main parameter (``crc=5`` is every 5th frame,
-``signal_offset=5`` adds 5). Examples::
+where START is ``12s`` (sim time), ``150m`` (distance travelled) or a condition on one
+plant output, ``speed_kmh>24`` (the first period whose plant output meets it; ``>``,
+``>=``, ``<``, ``<=``; the outputs of :data:`CONDITION_OUTPUTS`), DURATION ``0.3s``, and
+VALUE the kind's main parameter (``crc=5`` is every 5th frame, ``signal_offset=5`` adds
+5). Examples::
 
     BENCH_Wheel:crc@12s+0.3s
     BENCH_Battery.PackTemp:signal_offset=5@0s+60s
     BENCH_Pedal:counter_skip=3@40m+0.5s
+    BENCH_Wheel:drop@speed_kmh>24+0.2s
     BUS:flood=4000,id=0x001@10s+30s
+
+A scenario's ``[[fault]]`` gives the start as ``at_s``, ``at_m`` or ``when =
+"speed_kmh > 24"``.
 
 What can be checked without the DBC is checked here (a :class:`ScenarioError`
 or :class:`ConfigError` naming the key); the message and signal names against
@@ -24,12 +30,14 @@ the run's binding by :func:`check_against`.
 from __future__ import annotations
 
 import math
+import operator
 import re
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from hil.errors import ConfigError
+from hil.records import PeriodRecord
 
 REQUIRED = object()  # a parameter without a default
 
@@ -91,6 +99,46 @@ MAX_FLOOD_FPS = 20000.0  # above a 1 Mbit/s CAN bus's capacity for 8-byte frames
 EXPECTS = ("react", "tolerate")
 
 
+# the plant outputs a ``when`` condition may name: the period record's quantities
+CONDITION_OUTPUTS: tuple[str, ...] = tuple(
+    f.name for f in fields(PeriodRecord)
+    if f.type == "float" and f.name != "sim_time_s" and not f.name.startswith("cross_"))
+OPERATORS: dict[str, Callable[[float, float], bool]] = {
+    ">=": operator.ge, "<=": operator.le, ">": operator.gt, "<": operator.lt}
+_CONDITION = re.compile(r"^\s*(?P<output>[a-z_][a-z0-9_]*)\s*(?P<op>>=|<=|>|<)\s*"
+                        r"(?P<value>[-+]?[0-9.]+(?:[eE][-+]?[0-9]+)?)\s*$")
+
+
+@dataclass(frozen=True)
+class Condition:
+    """``output op value``: a start condition on one plant output (faults.md's ``when``)."""
+
+    output: str
+    op: str
+    value: float
+
+    def met(self, outputs: Mapping[str, float]) -> bool:
+        return OPERATORS[self.op](outputs[self.output], self.value)
+
+    def __str__(self) -> str:
+        return f"{self.output} {self.op} {self.value:g}"
+
+
+def parse_condition(text: Any, where: str) -> Condition:
+    """``"speed_kmh > 24"`` (an :class:`InjectionError` naming ``where`` otherwise)."""
+    m = _CONDITION.match(text) if isinstance(text, str) else None
+    if m is None:
+        raise _err(where, f"expected OUTPUT OP NUMBER, e.g. 'speed_kmh > 24' (OP one of "
+                          f"{', '.join(OPERATORS)}), got {text!r}")
+    if m["output"] not in CONDITION_OUTPUTS:
+        raise _err(where, f"{m['output']!r} is not a plant output; one of "
+                          f"{', '.join(CONDITION_OUTPUTS)}")
+    value = float(m["value"])
+    if not math.isfinite(value):
+        raise _err(where, f"the value must be finite, got {m['value']!r}")
+    return Condition(m["output"], m["op"], value)
+
+
 @dataclass(frozen=True)
 class FaultInjection:
     """One disturbance: ``kind`` on ``message`` (``signal``) from a start, for a duration."""
@@ -104,9 +152,11 @@ class FaultInjection:
     at_m: float | None = None  # the distance travelled at the start
     expect: str | None = None  # "react" | "tolerate"; None: the kind's default rule
     where: str = ""  # where it was written: "fault[2]" or "--fault ..."
+    when: Condition | None = None  # or the first period whose plant output meets this
 
     def label(self) -> str:
-        start = f"{self.at_s:g} s" if self.at_s is not None else f"{self.at_m:g} m"
+        start = (f"{self.at_s:g} s" if self.at_s is not None else
+                 f"{self.at_m:g} m" if self.at_m is not None else f"{self.when}")
         if self.kind == "flood":
             return (f"flood of 0x{int(self.params['id']):03X} at {self.params['fps']:g} fps "
                     f"at {start} for {self.duration_s:g} s")
@@ -163,7 +213,7 @@ def _kind(name: Any, where: str) -> Kind:
 
 def _make(kind: Kind, message: str, signal: str | None, params: Mapping[str, Any],
           at_s: float | None, at_m: float | None, duration_s: float, expect: str | None,
-          where: str) -> FaultInjection:
+          where: str, when: Condition | None = None) -> FaultInjection:
     if (kind.name == "flood") != (message == BUS):
         raise _err(f"{where}.message", f"a flood is foreign traffic on the bus: its target is "
                    f"{BUS}" if kind.name == "flood" else f"{kind.name} acts on a bench message, "
@@ -172,8 +222,8 @@ def _make(kind: Kind, message: str, signal: str | None, params: Mapping[str, Any
         raise _err(f"{where}.signal", f"{kind.name} acts on a signal: name one")
     if not kind.signal and signal:
         raise _err(f"{where}.signal", f"{kind.name} acts on the whole frame, not a signal")
-    if (at_s is None) == (at_m is None):
-        raise _err(where, "give the start as exactly one of at_s and at_m")
+    if sum(x is not None for x in (at_s, at_m, when)) != 1:
+        raise _err(where, "give the start as exactly one of at_s, at_m and when")
     if (at_s is not None and at_s < 0) or (at_m is not None and at_m < 0):
         raise _err(where, "the start must not be negative")
     if not duration_s > 0:
@@ -181,10 +231,10 @@ def _make(kind: Kind, message: str, signal: str | None, params: Mapping[str, Any
     if expect is not None and expect not in EXPECTS:
         raise _err(f"{where}.expect", f"one of {', '.join(EXPECTS)}, got {expect!r}")
     return FaultInjection(kind.name, message, duration_s, signal, _params(kind, params, where),
-                     at_s, at_m, expect, where)
+                          at_s, at_m, expect, where, when)
 
 
-TABLE_KEYS = {"kind", "message", "signal", "at_s", "at_m", "duration_s", "expect"}
+TABLE_KEYS = {"kind", "message", "signal", "at_s", "at_m", "when", "duration_s", "expect"}
 
 
 def from_table(entry: Any, where: str) -> FaultInjection:
@@ -203,12 +253,14 @@ def from_table(entry: Any, where: str) -> FaultInjection:
     times = {k: _typed(entry[k], float, f"{where}.{k}")
              for k in ("at_s", "at_m", "duration_s") if k in entry}
     params = {k: v for k, v in entry.items() if k not in TABLE_KEYS}
+    when = parse_condition(entry["when"], f"{where}.when") if "when" in entry else None
     return _make(kind, message, signal, params, times.get("at_s"), times.get("at_m"),
-                 times["duration_s"], entry.get("expect"), where)
+                 times["duration_s"], entry.get("expect"), where, when)
 
 
 _SPEC = re.compile(r"^(?P<target>[^:@]+):(?P<kind>[a-z_]+)(?:=(?P<main>[^,@]+))?"
-                   r"(?P<extra>(?:,[a-z_]+=[^,@]+)*)@(?P<start>[0-9.eE+-]+)(?P<unit>s|m)"
+                   r"(?P<extra>(?:,[a-z_]+=[^,@]+)*)@(?:(?P<start>[0-9.eE+-]+)(?P<unit>s|m)"
+                   r"|(?P<when>[a-z_][a-z0-9_]*(?:>=|<=|>|<)-?[0-9.]+(?:[eE]-?[0-9]+)?))"
                    r"\+(?P<dur>[0-9.eE+-]+)s$")
 
 
@@ -226,7 +278,8 @@ def parse(text: str) -> FaultInjection:
     m = _SPEC.match(text.strip())
     if m is None:
         raise _err(where, "expected MESSAGE[.SIGNAL]:KIND[=VALUE][,PARAM=VALUE...]"
-                          "@STARTs|STARTm+DURATIONs, e.g. BENCH_Wheel:crc@12s+0.3s")
+                          "@STARTs|STARTm|OUTPUT>VALUE+DURATIONs, e.g. "
+                          "BENCH_Wheel:crc@12s+0.3s or BENCH_Wheel:drop@speed_kmh>24+0.2s")
     kind = _kind(m["kind"], where)
     message, _, signal = m["target"].partition(".")
     params: dict[str, Any] = {}
@@ -240,6 +293,10 @@ def parse(text: str) -> FaultInjection:
             raise _err(where, f"{kind.name} takes {', '.join(kind.params) or 'none'}"
                               f", not {name}")
         params[name] = _number(value, kind.params[name][0], where)
+    if m["when"] is not None:
+        return _make(kind, message, signal or None, params, None, None,
+                     _number(m["dur"], float, where), None, where,
+                     parse_condition(m["when"], where))
     start = _number(m["start"], float, where)
     return _make(kind, message, signal or None, params,
                  start if m["unit"] == "s" else None, start if m["unit"] == "m" else None,
