@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-LEGAL = ("run_on", "pedal_only_assist", "activation", "cutoff_tolerance")
+LEGAL = ("run_on", "pedal_only_assist", "activation", "cutoff_tolerance", "assist_ratio")
 CASES = [
     # scenario (and profile), variant, the gates that FAIL (every other gate judged PASSes)
     ("en15194_run_on", "", ()),
@@ -24,6 +24,8 @@ CASES = [
      ("cutoff_tolerance", "cutoff_command", "cutoff_torque", "reengage_hysteresis")),
     ("us_class_cutoff", "", ()),
     ("us_class_cutoff:US3", "", ()),
+    ("jis_assist_ratio", "", ()),
+    ("jis_assist_ratio", "eu-ratio-in-jp", ("assist_ratio",)),
 ]
 
 
@@ -64,6 +66,11 @@ def test_legal_scenario(tmp_path: Path, scenario: str, variant: str,
         limit = tolerance["thresholds"]["tolerance_kmh"]
         assert (reached > limit) if failing else (reached <= limit)
         assert summary["profile"] == (market or ("US1" if "us_" in scenario else "EU"))
+    if scenario == "jis_assist_ratio":
+        ratio = summary["gates"]["assist_ratio"]["figures"]
+        assert ratio["windows"] > 50, ratio
+        assert (ratio["worst_excess"] > 0.05) if failing else (ratio["worst_excess"] <= 0.05)
+        assert summary["profile"] == "JP"
     check = subprocess.run([sys.executable, "-m", "hil.cli.main", "check",
                             str(tmp_path / "o" / f"{scenario}.mcap")],
                            capture_output=True, text=True, timeout=300)

@@ -26,6 +26,7 @@ GATES: dict[str, tuple[str, str]] = {
     "pedal_only_assist": ("hil.gates.legal", "PedalOnlyAssist"),
     "activation": ("hil.gates.legal", "Activation"),
     "cutoff_tolerance": ("hil.gates.legal", "CutoffTolerance"),
+    "assist_ratio": ("hil.gates.ratio", "AssistRatio"),
     "e2e_integrity": ("hil.gates.comms", "E2EIntegrity"),
     "command_timing": ("hil.gates.comms", "CommandTiming"),
     "energy_audit": ("hil.gates.energy", "EnergyAudit"),

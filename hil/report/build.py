@@ -18,6 +18,7 @@ from hil.records import FrameRecord, PeriodRecord
 from hil.report.faultseries import FaultWindow
 from hil.report.html import BaselineView, render_html
 from hil.report.junit import junit_xml
+from hil.report.legal import legal_section
 from hil.report.plots import all_plots
 from hil.report.series import CommandSeries, PlantSeries, SeriesBuilder
 
@@ -72,6 +73,7 @@ def render_report(run: RunEvidence, baseline: RunEvidence | None = None,
             if baseline is not None else None)
     html = render_html(summary, run.metadata, plots, run.attachments, baseline=view,
                        generated_utc=generated_utc, live_agrees=run.live_agrees,
-                       state_every=run.state_every, fault_windows=run.fault_windows)
+                       state_every=run.state_every, fault_windows=run.fault_windows,
+                       legal=legal_section(summary, plant))
     junit = junit_xml(summary, hostname=hostname, timestamp=generated_utc)
     return RenderedReport(html=html, junit=junit)

@@ -175,6 +175,7 @@ def _header(summary: Mapping[str, Any], metadata: Mapping[str, Mapping[str, str]
         ("DBC version", _either(dbc_version)),
         ("DBC sha256", _either(dbc_hash)),
         ("time mode", mode),
+        ("market profile", str(summary.get("profile") or "EU")),
         ("bench version", _either(_meta(metadata, "bench", "version", "bench_version"),
                                   str(summary.get("bench_version") or ""))),
         ("run date (UTC)", _either(_meta(metadata, "bench", "started_utc", "start_utc", "date",
@@ -359,7 +360,7 @@ def render_html(summary: Mapping[str, Any], metadata: Mapping[str, Mapping[str, 
                 plots: Sequence[Plot], attachments: Mapping[str, bytes] | None = None,
                 baseline: BaselineView | None = None, generated_utc: str = "",
                 live_agrees: bool | None = None, state_every: int = 1,
-                fault_windows: Sequence[FaultWindow] = ()) -> str:
+                fault_windows: Sequence[FaultWindow] = (), legal: str = "") -> str:
     """The whole page as one string."""
     comparison = (compare_gates(summary, baseline.summary) if baseline is not None else None)
     title = f"{summary.get('verdict', '')} {summary.get('scenario', '')} - HIL acceptance report"
@@ -377,6 +378,7 @@ def render_html(summary: Mapping[str, Any], metadata: Mapping[str, Mapping[str, 
         _gate_table(summary, comparison),
         _agreement(live_agrees, state_every),
         fault_section(summary.get("gates", {}) or {}, fault_windows),
+        legal,
         _plots(plots),
         energy_section(summary),
         _bench(summary),

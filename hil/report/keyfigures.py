@@ -43,6 +43,8 @@ REQUIREMENTS: dict[str, str] = {
                   "assist level OFF (EN 15194 4.2.13.1 f).",
     "cutoff_tolerance": "On a ramp through the market's cutoff, the motor is at no-load by "
                         "the tolerance speed (EN 15194 4.2.11: 27.5 km/h in the EU).",
+    "assist_ratio": "In Japan, the motor's energy at the wheel over the rider's at the crank "
+                    "stays under the ceiling for the speed (2 below 10 km/h, 0 from 24).",
     "e2e_integrity": "Every controller frame carries a good CRC, a fresh counter and the right "
                      "length.",
     "command_timing": "The controller answers every control period, on time.",
@@ -170,6 +172,8 @@ _KEYS: dict[str, Callable[[Mapping[str, Any], Mapping[str, Any]], KeyLine | None
                                       _num(f, "assist_while_disabled_s"), "<=", 0.0, "s"),
     "cutoff_tolerance": lambda f, th: _line("no-load reached at", _num(f, "worst_noload_kmh"),
                                             "<=", _num(th, "tolerance_kmh"), "km/h"),
+    "assist_ratio": lambda f, th: _line("worst excess over the ceiling",
+                                        _num(f, "worst_excess"), "<=", _num(th, "margin")),
     "e2e_integrity": _e2e,
     "command_timing": _timing,
     "energy_audit": lambda f, th: _line("closure error", _num(f, "closure_error_pct"), "<=",

@@ -64,6 +64,7 @@ class PlantSeries:
     soc_pct: FloatArray
     pack_voltage_v: FloatArray
     safe_state: npt.NDArray[np.bool_]
+    position_m: FloatArray  # distance along the route (the legal section's run-on plots)
     cross_up_time_s: FloatArray  # exact 25 km/h upward crossings, one element per crossing
     cross_up_speed_kmh: FloatArray
     # every tick's lateness, every paced frame's (REALTIME, SCALED), as streaming
@@ -96,7 +97,7 @@ class CommandSeries:
 
 _PLANT_COLUMNS = ("sim_time_s", "speed_kmh", "motor_torque_nm", "motor_torque_peak_abs_nm",
                   "iq_a", "iq_peak_abs_a", "iq_ref_a", "case_temp_k", "winding_temp_k",
-                  "pack_temp_k", "soc_pct", "pack_voltage_v")
+                  "pack_temp_k", "soc_pct", "pack_voltage_v", "position_m")
 
 
 class SeriesBuilder:
@@ -198,7 +199,7 @@ class SeriesBuilder:
             case_temp_k=cols["case_temp_k"], winding_temp_k=cols["winding_temp_k"],
             pack_temp_k=cols["pack_temp_k"], soc_pct=cols["soc_pct"],
             pack_voltage_v=cols["pack_voltage_v"],
-            safe_state=table[:, n] > 0.5,
+            safe_state=table[:, n] > 0.5, position_m=cols["position_m"],
             cross_up_time_s=np.asarray(self._cross_t, dtype=np.float64),
             cross_up_speed_kmh=np.asarray(self._cross_v, dtype=np.float64),
             tick_lateness_ns=self._tick_lateness_ns, frame_lateness_ns=self._frame_lateness_ns,
