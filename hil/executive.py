@@ -33,6 +33,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import cast
 
 import can
@@ -162,16 +163,17 @@ class Executive:
         self.plant_inputs = PlantInputs(config.ambient_temp_k, config.wind_mps,
                                         config.target_speed_mps)
         self.timeline = Timeline(config.events, config.hmi,
-                                 pedalling=config.target_speed_mps > 0.0)
+                                 pedalling=config.target_speed_mps > 0.0,
+                                 target_speed_mps=config.target_speed_mps)
         self.transmitter = Transmitter(codec, self.port, self.schedule, self.mapper, self.clock,
                                        self.dropouts, self.commands,
                                        time_mode=config.time_mode, time_scale=config.time_scale,
                                        hmi=hmi, hmi_state=config.hmi,
                                        injector=injector_for(config.faults, codec, self.recorder),
-                                       position_col=stepper.index.get("position_m"),
                                        columns=stepper.index,
                                        timeline=self.timeline if config.events else None,
-                                       on_event=self._on_event)
+                                       plant_inputs=self.plant_inputs,
+                                       on_event=self.recorder.timeline_event)
         self.housekeeper = Housekeeper(
             sink, gates, duration_s=config.duration_s,
             flush_interval_ns=config.flush_interval_ns,
@@ -237,16 +239,6 @@ class Executive:
             self._period_suppressed = self.transmitter.withheld(self._sim_time_s())
         return prepared
 
-    def _on_event(self, t_s: float, position_m: float, event: Event) -> None:
-        """A timeline event was applied (by the transmitter, at the period's start): the
-        rider's pedalling goes to the plant; the event is a numbered record and a log line."""
-        target_kmh = self.timeline.target_speed_kmh
-        target_mps = self.cfg.target_speed_mps if target_kmh is None else target_kmh / 3.6
-        self.plant_inputs.target_speed_mps = target_mps if self.timeline.pedalling else 0.0
-        self.recorder.timeline(t_s, event.kind, position_m, event.record_detail())
-        log.info("event at %.3f s: %s", t_s, event.label())
-        self.sink.write_log(t_s, logging.INFO, "hil.timeline", f"event: {event.label()}")
-
     def reprepare(self, prepared: list[Prepared], row: np.ndarray) -> list[Prepared]:
         return self.transmitter.reprepare(prepared, row)
 
@@ -266,12 +258,15 @@ class Executive:
             return
         if decoded.message == self.command_name:
             at_s = 0.0  # in the handshake, or stamped before the clock started
-            if self.recorder.running and rec.sim_time_s >= 0.0:
+            in_run = self.recorder.running and rec.sim_time_s >= 0.0
+            if in_run:
                 at_s = rec.sim_time_s
-                if isinstance(self.pacer, RealtimePacer):
-                    # the plant runs on the old command up to the tick this one arrived in
-                    self.pacer.before_command(self.pacer.tick_at(rec.wall_time_ns))
-            self.commands.on_command(decoded.signals, not decoded.errors, at_s)
+            apply = partial(self.commands.on_command, decoded.signals, not decoded.errors, at_s)
+            if in_run and isinstance(self.pacer, RealtimePacer):
+                # the plant runs on the old command up to the tick this one arrived in
+                self.pacer.on_command(self.pacer.tick_at(rec.wall_time_ns), apply)
+            else:
+                apply()
         elif (decoded.message == self._status and not decoded.errors
               and self._version_signal is not None):
             self.counters.firmware_version = int(decoded.signals[self._version_signal])
@@ -347,6 +342,10 @@ class Executive:
         try:
             if self._read_drops is not None:
                 self._drops_seen = self._read_drops()  # drops before the run are not its own
+            # nor are the handshake's frames judged: a controller answering a backlog of IDLE
+            # clocks in one burst can overflow the bench's receive buffer on a loaded machine,
+            # so each message's alive counter is taken afresh from its first frame of the run
+            self.port.codec.reset_rx()
             if self.watch is not None:
                 self._wait_seen_ns = self.watch.run_queue_wait_ns()
             wall_start_ns = self.clock_ns()

@@ -96,14 +96,17 @@ class BenchStepper:
         self.ticks = stepper.ticks
 
     def period(self, iq_request_a: np.ndarray, ambient_temp_k: float, wind_mps: float,
-               target_speed_mps: float) -> np.ndarray:
+               target_speed_mps: float, *, rider_mode: float = 0.0,
+               brake_force_n: float = 0.0) -> np.ndarray:
         return _translated(self._stepper.period, iq_request_a, ambient_temp_k, wind_mps,
-                           target_speed_mps)
+                           target_speed_mps, rider_mode=rider_mode, brake_force_n=brake_force_n)
 
     def advance(self, iq_request_a: np.ndarray, n: int, ambient_temp_k: float, wind_mps: float,
-                target_speed_mps: float, *, commit: bool = True) -> np.ndarray:
+                target_speed_mps: float, *, rider_mode: float = 0.0,
+                brake_force_n: float = 0.0, commit: bool = True) -> np.ndarray:
         return _translated(self._stepper.advance, iq_request_a, n, ambient_temp_k, wind_mps,
-                           target_speed_mps, commit=commit)
+                           target_speed_mps, rider_mode=rider_mode, brake_force_n=brake_force_n,
+                           commit=commit)
 
     def commit(self) -> None:
         _translated(self._stepper.commit)
@@ -133,6 +136,7 @@ def build_stepper(sc: Scenario, time_mode: str = "LOCKSTEP", period_ticks: int =
 
 
 def _build(sc: Scenario, period_ticks: int) -> tuple[BenchStepper, np.ndarray]:
+    from hil.scenario import DEFAULT_PAYLOAD_KG
     from plant.params import default_params
     from plant.realtime import PeriodStepper
     from plant.route import Route
@@ -143,8 +147,12 @@ def _build(sc: Scenario, period_ticks: int) -> tuple[BenchStepper, np.ndarray]:
         params.rider, critical_power_w=sc.rider.critical_power_w, w_prime_j=sc.rider.w_prime_j)
     if not sc.rider.enabled:
         rider = dataclasses.replace(rider, max_power_w=0.0)
+    # the scenario's cargo in place of plant.md's 60 kg (the bike and rider stay 120 kg)
+    vehicle = dataclasses.replace(
+        params.vehicle, mass_kg=params.vehicle.mass_kg - DEFAULT_PAYLOAD_KG + sc.payload_kg)
     params = dataclasses.replace(
         params, route=Route.from_table(sc.route_position_m, sc.route_grade), rider=rider,
+        vehicle=vehicle,
         crossing_speed_kmh=profile(sc.profile).cutoff_kmh)  # the market's cutoff (legal.md)
     state0 = initial_state(
         params, soc=sc.initial_soc_pct / 100.0, battery_temp_k=sc.initial_battery_temp_k,

@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Mapping
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import can
 import numpy as np
@@ -30,6 +30,9 @@ from hil.records import (
     RunRecord,
     TimelineRecord,
 )
+
+if TYPE_CHECKING:
+    from hil.timeline import Event
 
 log = logging.getLogger(__name__)
 
@@ -231,6 +234,12 @@ class Recorder:
                  detail: dict[str, Any]) -> None:
         """An event of the rider's timeline, as applied: numbered, logged, fed to the gates."""
         self.emit(TimelineRecord(self.next_seq(), sim_time_s, kind, position_m, detail))
+
+    def timeline_event(self, sim_time_s: float, position_m: float, event: Event) -> None:
+        """:meth:`timeline` for one applied :class:`~hil.timeline.Event`, and a log line."""
+        self.timeline(sim_time_s, event.kind, position_m, event.record_detail())
+        log.info("event at %.3f s: %s", sim_time_s, event.label())
+        self.sink.write_log(sim_time_s, logging.INFO, "hil.timeline", f"event: {event.label()}")
 
     def emit(self, rec: RunRecord) -> None:
         if isinstance(rec, FrameRecord):

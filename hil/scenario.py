@@ -30,6 +30,9 @@ Example::
     [initial]
     soc_pct = 90.0
 
+    [vehicle]
+    payload_kg = 60.0            # the cargo (default 60 kg of the plant's 180 kg, plant.md)
+
     [gates.cutoff_command]
     latency_s = 0.030
 
@@ -49,7 +52,8 @@ Example::
     brake_lever = 0
 
     [[event]]                    # the rider's timeline (hil/timeline.py)
-    kind = "stop_pedalling"      # stop_pedalling, resume_pedalling, hmi
+    kind = "stop_pedalling"      # stop_pedalling, resume_pedalling, backpedal, walk, ride,
+                                 # brake (force_n), release_brake, hmi
     at_s = 30.0                  # or at_m (distance travelled)
     # an hmi event sets fields: fault_ack = 1, assist_level = "ECO", system_enable = 0 ...
 
@@ -85,6 +89,8 @@ from hil.timeline import from_table as event_from_table
 from hil.units import ZERO_C_K
 
 TIME_MODES = ("realtime", "scaled", "lockstep")
+DEFAULT_PAYLOAD_KG = 60.0  # plant.md's cargo: 60 kg of the 180 kg total mass
+MAX_PAYLOAD_KG = 150.0  # a loaded cargo bike
 
 
 @dataclass(frozen=True)
@@ -128,6 +134,7 @@ class Scenario:
     log_state_hz: float | None = None  # [log] state_hz: plant state logged at this rate
     faults: tuple[FaultInjection, ...] = ()  # [[fault]]: the bench's frames disturbed
     events: tuple[Event, ...] = ()  # [[event]]: the rider's timeline (hil.timeline)
+    payload_kg: float = DEFAULT_PAYLOAD_KG  # [vehicle] payload_kg: the cargo on the bike
 
 
 def resolve(name_or_path: str) -> Path:
@@ -267,6 +274,10 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
     wind_mps = amb.get("wind_mps", float, 0.0, lo=-20.0, hi=20.0)
     amb.done()
 
+    vehicle = top.sub("vehicle")
+    payload_kg = vehicle.get("payload_kg", float, DEFAULT_PAYLOAD_KG, lo=0.0, hi=MAX_PAYLOAD_KG)
+    vehicle.done()
+
     init = top.sub("initial")
     soc_pct = init.get("soc_pct", float, 90.0, lo=0.0, hi=100.0)
     battery_c = init.get("battery_temp_c", float, ambient_c, lo=-30.0, hi=60.0)
@@ -341,7 +352,9 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
     raw_events = data.get("event", [])
     if not isinstance(raw_events, list):
         raise ScenarioError(spath, "event", "must be an array of tables ([[event]])")
-    events = tuple(event_from_table(spath, f"event[{i}]", e, duration_s)
+    switches = top.get("brake_cutoff_switches", bool, False)
+    events = tuple(event_from_table(spath, f"event[{i}]", e, duration_s,
+                                    brake_cutoff_switches=switches)
                    for i, e in enumerate(raw_events))
 
     profile = top.get("profile", str, "EU")
@@ -349,7 +362,6 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
         raise ScenarioError(spath, "profile", f"must be one of {', '.join(PROFILES)}, "
                                               f"got {profile!r}")
     hmi = _hmi(top.sub("hmi"), profile)
-    switches = top.get("brake_cutoff_switches", bool, False)
     log_t = top.sub("log")
     state_hz = log_t.get("state_hz", float, math.inf, lo=1e-3, hi=1e6)
     log_t.done()
@@ -365,7 +377,7 @@ def load(name_or_path: str, *, known_gates: dict[str, dict[str, float]] | None =
         required_gates=tuple(req), thresholds=thresholds, dropouts=tuple(dropouts),
         profile=profile, hmi=hmi, brake_cutoff_switches=switches,
         log_state_hz=None if math.isinf(state_hz) else state_hz,
-        faults=tuple(faults), events=events,
+        faults=tuple(faults), events=events, payload_kg=payload_kg,
     )
 
 

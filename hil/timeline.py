@@ -6,17 +6,22 @@ travelled ``at_m``, in the order written among those due together:
 - ``stop_pedalling``: the rider stops pedalling (no crank torque; the crank stands on its
   freewheel, so the plant's cadence is 0); ``resume_pedalling``: pedals toward the
   scenario's target speed again, or toward its own ``target_speed_kmh`` (which then
-  holds for later resumes too);
+  holds for later resumes too), seated again if they were walking;
+- ``backpedal``: turns the crank backward (no drive; the crank sensor reads a negative
+  torque, Cadence 0); a ``stop_pedalling`` or ``resume_pedalling`` ends it;
+- ``walk``: gets off and walks beside the bike, pushing it (the plant's walking rider);
+  ``ride``: gets back on, not pedalling until a ``resume_pedalling``;
+- ``brake``: pulls the brake lever, a force at the wheel (``force_n``, default 100 N);
+  on a bike with ``brake_cutoff_switches`` the lever's switch also says so in
+  ``BENCH_HMI.BrakeLever``; ``release_brake`` lets go;
 - ``hmi``: the rider's HMI changes (``BENCH_HMI``): any of ``assist_level`` (a name of
   :data:`hil.icdmap.ASSIST_LEVELS` or 0..4), ``system_enable``, ``walk_assist``,
   ``fault_ack``, ``brake_lever`` (0 or 1).
 
-``backpedal``, ``walk``, ``ride``, ``brake`` and ``release_brake`` need rider and brake
-states the plant does not have yet: asking for them says so.
-
 :func:`from_table` reads one ``[[event]]`` table (a :class:`~hil.errors.ScenarioError`
-naming the key for anything wrong); :class:`Timeline` is what the executive asks once per
-period what has changed.
+naming the key for anything wrong); :class:`Timeline` is what the transmitter asks once
+per period what has changed, and it sets the plant's rider inputs
+(:meth:`Timeline.drive`).
 """
 
 from __future__ import annotations
@@ -24,15 +29,23 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hil.errors import ScenarioError
 from hil.hmi import HmiState
 from hil.icdmap import ASSIST_LEVELS
 from hil.trigger import start_s
 
-KINDS = ("stop_pedalling", "resume_pedalling", "hmi")
-NOT_BUILT = ("backpedal", "walk", "ride", "brake", "release_brake")
+if TYPE_CHECKING:
+    from hil.pacers.base import PlantInputs
+
+KINDS = ("stop_pedalling", "resume_pedalling", "backpedal", "walk", "ride", "brake",
+         "release_brake", "hmi")
+# the plant's rider modes (plant.rider's RIDE, BACKPEDAL, WALK: a test keeps them equal;
+# hil does not import the plant's JAX modules to read a scenario)
+RIDER_MODES = {"ride": 0.0, "backpedal": 1.0, "walk": 2.0}
+DEFAULT_BRAKE_N = 100.0  # a firm pull: about 0.55 m/s^2 on the 180 kg bike
+MAX_BRAKE_N = 1000.0
 MAX_TARGET_KMH = 60.0  # a rider's cruising aim, as [rider] target_speed_kmh allows
 HMI_FLAGS = ("system_enable", "walk_assist", "fault_ack", "brake_lever")
 
@@ -47,6 +60,7 @@ class Event:
     hmi: Mapping[str, Any] = field(default_factory=dict)
     where: str = ""
     target_speed_kmh: float | None = None  # resume_pedalling toward this speed
+    force_n: float | None = None  # brake: the lever's force at the wheel
 
     def record_detail(self) -> dict[str, Any]:
         """What its :class:`~hil.records.TimelineRecord` carries besides kind and time."""
@@ -55,6 +69,8 @@ class Event:
             detail["fields"] = dict(self.hmi)
         if self.target_speed_kmh is not None:
             detail["target_speed_kmh"] = self.target_speed_kmh
+        if self.force_n is not None:
+            detail["force_n"] = self.force_n
         return detail
 
     def label(self) -> str:
@@ -62,6 +78,8 @@ class Event:
         what = ", ".join(f"{k} = {v}" for k, v in self.hmi.items())
         if self.target_speed_kmh is not None:
             what = f"toward {self.target_speed_kmh:g} km/h"
+        if self.force_n is not None:
+            what = f"{self.force_n:g} N" + (f", {what}" if what else "")
         return f"{self.kind}{f' ({what})' if what else ''} at {start}"
 
 
@@ -71,14 +89,14 @@ def _number(path: str, key: str, value: Any) -> float:
     return float(value)
 
 
-def from_table(path: str, where: str, entry: Any, duration_s: float) -> Event:
-    """One ``[[event]]`` table (``where``: its key, ``event[i]``)."""
+def from_table(path: str, where: str, entry: Any, duration_s: float, *,
+               brake_cutoff_switches: bool = False) -> Event:
+    """One ``[[event]]`` table (``where``: its key, ``event[i]``); with
+    ``brake_cutoff_switches`` a brake lever's pull and release also set
+    ``BENCH_HMI.BrakeLever``."""
     if not isinstance(entry, dict):
         raise ScenarioError(path, where, "must be a table")
     kind = entry.get("kind")
-    if kind in NOT_BUILT:
-        raise ScenarioError(path, f"{where}.kind", f"{kind} needs rider and brake states "
-                            f"the plant does not have yet; built: {', '.join(KINDS)}")
     if kind not in KINDS:
         raise ScenarioError(path, f"{where}.kind", f"one of {', '.join(KINDS)}, got {kind!r}")
     if ("at_s" in entry) == ("at_m" in entry):
@@ -99,6 +117,8 @@ def from_table(path: str, where: str, entry: Any, duration_s: float) -> Event:
             raise ScenarioError(path, f"{where}.{sorted(rest)[0]}", "unknown key (valid "
                                 "keys: kind, at_s, at_m, target_speed_kmh)")
         return Event(kind, at_s, at_m, {}, where, float(target))
+    if kind in ("brake", "release_brake"):
+        return _brake(path, where, kind, at_s, at_m, rest, brake_cutoff_switches)
     if kind != "hmi":
         if rest:
             raise ScenarioError(path, f"{where}.{sorted(rest)[0]}", f"{kind} takes no "
@@ -127,14 +147,35 @@ def from_table(path: str, where: str, entry: Any, duration_s: float) -> Event:
     return Event(kind, at_s, at_m, fields, where)
 
 
-class Timeline:
-    """The rider's state over a run: whether they pedal, and what the HMI says."""
+def _brake(path: str, where: str, kind: str, at_s: float | None, at_m: float | None,
+           rest: dict[str, Any], switches: bool) -> Event:
+    force = rest.pop("force_n", DEFAULT_BRAKE_N) if kind == "brake" else None
+    if force is not None and (isinstance(force, bool) or not isinstance(force, int | float)
+                              or not 0.0 < force <= MAX_BRAKE_N):
+        raise ScenarioError(path, f"{where}.force_n", f"must be a force in (0, "
+                            f"{MAX_BRAKE_N:g}] N, got {force!r}")
+    if rest:
+        valid = "kind, at_s, at_m" + (", force_n" if kind == "brake" else "")
+        raise ScenarioError(path, f"{where}.{sorted(rest)[0]}", f"unknown key (valid keys: "
+                            f"{valid})")
+    lever = {"brake_lever": int(kind == "brake")} if switches else {}
+    return Event(kind, at_s, at_m, lever, where,
+                 force_n=float(force) if force is not None else None)
 
-    def __init__(self, events: Sequence[Event], hmi: HmiState, *, pedalling: bool) -> None:
+
+class Timeline:
+    """The rider's state over a run: seated or walking, whether they pedal (toward which
+    speed), the brake's force and what the HMI says."""
+
+    def __init__(self, events: Sequence[Event], hmi: HmiState, *, pedalling: bool,
+                 target_speed_mps: float = 0.0) -> None:
         self._pending = list(events)
         self.hmi = hmi
         self.pedalling = pedalling
+        self.mode = "ride"  # a key of RIDER_MODES
+        self.brake_force_n = 0.0
         self.target_speed_kmh: float | None = None  # None: the scenario's [rider] target
+        self._scenario_target_mps = target_speed_mps
 
     def due(self, t_s: float, position_m: float) -> list[Event]:
         """Apply the events due at ``t_s`` with the plant at ``position_m``; those applied."""
@@ -142,15 +183,28 @@ class Timeline:
                  if start_s(e.at_s, e.at_m, t_s, position_m) is not None]
         for e in fired:
             self._pending.remove(e)
-            if e.kind == "stop_pedalling":
+            if e.kind in ("stop_pedalling", "backpedal", "walk"):
                 self.pedalling = False
-            elif e.kind == "resume_pedalling":
-                self.pedalling = True
+                self.mode = {"stop_pedalling": "ride"}.get(e.kind, e.kind)
+            elif e.kind in ("resume_pedalling", "ride"):
+                self.pedalling = e.kind == "resume_pedalling"
+                self.mode = "ride"
                 if e.target_speed_kmh is not None:
                     self.target_speed_kmh = e.target_speed_kmh
-            else:
+            elif e.kind in ("brake", "release_brake"):
+                self.brake_force_n = e.force_n or 0.0
+            if e.hmi:
                 self.hmi = dataclasses.replace(self.hmi, **e.hmi)
         return fired
+
+    def drive(self, inputs: PlantInputs) -> None:
+        """Set the plant's rider inputs from the state: the target speed while pedalling
+        (0 else), the rider's mode, the brake's force."""
+        target = (self._scenario_target_mps if self.target_speed_kmh is None
+                  else self.target_speed_kmh / 3.6)
+        inputs.target_speed_mps = target if self.pedalling else 0.0
+        inputs.rider_mode = RIDER_MODES[self.mode]
+        inputs.brake_force_n = self.brake_force_n
 
     @property
     def pending(self) -> list[Event]:

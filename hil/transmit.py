@@ -23,9 +23,11 @@ import numpy as np
 from hil.codec import Codec
 from hil.command import CommandTracker
 from hil.dropouts import DropoutPlan
+from hil.errors import ConfigError
 from hil.frameport import FramePort
 from hil.hmi import HmiSignals, HmiState
 from hil.inject.apply import FLOOD_NAME, Injector
+from hil.pacers.base import PlantInputs
 from hil.timeline import Event, Timeline
 from hil.txschedule import ClockSignals, Schedule, SignalMapper
 
@@ -49,8 +51,8 @@ class Transmitter:
                  clock: ClockSignals | None, dropouts: DropoutPlan, commands: CommandTracker, *,
                  time_mode: str, time_scale: int, hmi: HmiSignals | None = None,
                  hmi_state: HmiState | None = None, injector: Injector | None = None,
-                 position_col: int | None = None, columns: Mapping[str, int] | None = None,
-                 timeline: Timeline | None = None,
+                 columns: Mapping[str, int] | None = None,
+                 timeline: Timeline | None = None, plant_inputs: PlantInputs | None = None,
                  on_event: Callable[[float, float, Event], None] | None = None) -> None:
         self.codec, self.port, self.schedule, self.mapper = codec, port, schedule, mapper
         self.clock = clock
@@ -61,11 +63,16 @@ class Transmitter:
         self.injector = injector
         self.timeline = timeline
         self.on_event = on_event  # (t_s, position_m, event) for each timeline event applied
-        self._position_col = position_col
-        # the plant output columns the injections' when conditions read (name -> column)
+        self.plant_inputs = plant_inputs  # the rider's inputs the timeline sets
         cols = columns or {}
+        self._position_col = cols.get("position_m")
+        # the plant output columns the injections' when conditions read (name -> column)
         wanted = injector.condition_outputs if injector is not None else ()
-        self._condition_cols = {name: cols[name] for name in wanted if name in cols}
+        lacking = [name for name in wanted if name not in cols]
+        if lacking:
+            raise ConfigError(f"a fault injection's when condition reads "
+                              f"{', '.join(lacking)}, which the plant does not output")
+        self._condition_cols = {name: cols[name] for name in wanted}
         self.dropouts, self.commands = dropouts, commands
         self.time_mode, self.time_scale = time_mode, time_scale
 
@@ -118,13 +125,19 @@ class Transmitter:
 
     def update_timeline(self, t_s: float, row: np.ndarray) -> None:
         """Apply the timeline's events due by ``t_s``: the HMI frame says the new state from
-        this period on; ``on_event`` is told of each (the rider's pedalling is the plant's)."""
+        this period on, the plant's rider inputs are set (:meth:`Timeline.drive`) and
+        ``on_event`` is told of each."""
         if self.timeline is None:
             return
         position = self._position_m(row)
-        for event in self.timeline.due(t_s, position):
-            self.hmi_state = self.timeline.hmi
-            if self.on_event is not None:
+        due = self.timeline.due(t_s, position)
+        if not due:
+            return
+        self.hmi_state = self.timeline.hmi
+        if self.plant_inputs is not None:  # the rider's state after the last of them
+            self.timeline.drive(self.plant_inputs)
+        if self.on_event is not None:
+            for event in due:
                 self.on_event(t_s, position, event)
 
     def withheld(self, t_s: float) -> tuple[str, ...]:

@@ -7,9 +7,11 @@ Key convention. The plant reports energies as ``e_<term>_j`` (J), where
 works on a :class:`plant.realtime.TickStepper` row.
 
 - Flows (time integrals of power since the run started, J):
-  IN  ``human`` (rider at the crank), ``tow`` (external test force),
+  IN  ``human`` (rider at the crank), ``walking`` (the rider on foot: the push and
+  the work on their own body), ``tow`` (external test force),
   ``battery_terminal`` (V I at the pack terminals, > 0 discharging);
-  OUT ``aero``, ``rolling``, ``bearing``, ``gear`` (reduction loss),
+  OUT ``aero``, ``rolling``, ``bearing``, ``brake`` (the brake's heat), ``gear``
+  (reduction loss),
   ``motor_copper``, ``motor_core``, ``shaft_friction``, ``power_stage``.
 - Stored (change since the start of the run, J): ``kinetic_translational``,
   ``kinetic_rotational``, ``potential``, ``magnetic`` (the q-axis inductance).
@@ -33,9 +35,9 @@ from typing import Any
 
 from plant.errors import TwinAuditError
 
-IN_TERMS: tuple[str, ...] = ("human", "tow", "battery_terminal")
+IN_TERMS: tuple[str, ...] = ("human", "walking", "tow", "battery_terminal")
 OUT_TERMS: tuple[str, ...] = (
-    "aero", "rolling", "bearing", "gear",
+    "aero", "rolling", "bearing", "brake", "gear",
     "motor_copper", "motor_core", "shaft_friction", "power_stage",
 )
 STORED_TERMS: tuple[str, ...] = (

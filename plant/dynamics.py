@@ -7,7 +7,10 @@ Couplings (all in one place so the energy bookkeeping can be read in one go):
   G (tau_net - tau_gear); the inverter draws P_dc = P_stage + P_cu + P_L + K_t i_q omega_m
   from the pack, with P_L = 1.5 L_q(i_q) i_q di_q/dt (the magnetic-energy rate);
 - road: m_eq dv/dt = c G (tau_net - tau_gear) / r_w + tau_c / (k_chain r_w) + F_tow
-  - F_aero - F_roll - F_grade - F_bearing;
+  + F_walk - F_aero - F_roll - F_grade - F_bearing - F_brake, where a walking rider
+  (:data:`plant.rider.WALK`) pushes with F_walk and their mass m_r is off the wheels
+  (m_eq, F_roll and F_grade less theirs) and the brake's F_brake = F_lever tanh(v / v_roll)
+  at the wheel turns into heat (the audit's ``brake`` sink);
 - heat: copper + core into the winding, friction + gear into the case, Joule into the pack.
 
 The bus voltage that limits the current loop is the pack terminal voltage at the
@@ -41,6 +44,8 @@ class Drive(NamedTuple):
     ambient_temp_k: Any
     wind_mps: Any
     target_speed_mps: Any
+    rider_mode: Any = rider.RIDE  # plant.rider's RIDE, BACKPEDAL or WALK
+    brake_force_n: Any = 0.0  # the brake lever's force at the wheel (>= 0)
 
 
 class TickConstants(NamedTuple):
@@ -63,7 +68,8 @@ class Aux(NamedTuple):
     motor_speed_rad_s: Any
     crank_speed_rad_s: Any
     motor_torque_nm: Any  # electromagnetic K_t i_q
-    pedal_torque_nm: Any
+    pedal_torque_nm: Any  # what the crank sensor reads (negative back-pedalling)
+    walk_push_n: Any
     rider_power_w: Any
     pack_voltage_v: Any
     pack_current_a: Any
@@ -99,12 +105,20 @@ def derivatives(
     # mechanics
     tau_net = tau_em - loss.core_torque_nm - loss.friction_torque_nm
     f_motor, tau_gear = motor_force_n(params, tau_net, omega_m)
-    effort = rider.effort(params.rider, v, u.target_speed_mps, omega_c, s.w_prime_j)
-    load = road_load(vp, v, u.wind_mps, sin_theta)
+    rp = params.rider
+    walking = u.rider_mode == rider.WALK
+    seated_target = jnp.where(u.rider_mode == rider.RIDE, u.target_speed_mps, 0.0)
+    effort = rider.effort(rp, v, seated_target, omega_c, s.w_prime_j)
+    off_kg = jnp.where(walking, rp.mass_kg, 0.0)  # the walking rider's mass
+    load = road_load(vp, v, u.wind_mps, sin_theta, vp.mass_kg - off_kg)
     f_rider = effort.crank_torque_nm / (dp.chain_ratio * vp.wheel_radius_m)
-    f_net = (f_motor + f_rider + vp.tow_force_n
-             - load.aero_n - load.rolling_n - load.grade_n - load.bearing_n)
-    dv = f_net / equivalent_mass_kg(params)
+    f_walk = jnp.where(walking, rider.walk_push_n(rp, v), 0.0)
+    f_brake = u.brake_force_n * jnp.tanh(v / vp.roll_speed_scale_mps)
+    f_net = (f_motor + f_rider + vp.tow_force_n + f_walk
+             - load.aero_n - load.rolling_n - load.grade_n - load.bearing_n - f_brake)
+    dv = f_net / (equivalent_mass_kg(params) - off_kg)
+    walking_w = jnp.where(walking, rider.walking_power_w(rp, f_walk, v, dv, vp.gravity_mps2,
+                                                         sin_theta), 0.0)
 
     # electrochemistry and heat
     dsoc, dv1, dv2 = battery.derivatives(bp, res, pack.current_a, s.v_rc1_v, s.v_rc2_v)
@@ -119,13 +133,15 @@ def derivatives(
 
     flows = EnergyFlows(
         human=effort.power_w,
+        walking=walking_w,
         tow=vp.tow_force_n * v,
         battery_terminal=pack.voltage_v * pack.current_a,
         battery_internal=joule,
         aero=load.aero_n * v,
         rolling=load.rolling_n * v,
-        grade=load.grade_n * v,
+        grade=vp.mass_kg * vp.gravity_mps2 * sin_theta * v,  # the whole mass: potential's
         bearing=load.bearing_n * v,
+        brake=f_brake * v,
         gear=gear_w,
         motor_copper=loss.copper_w,
         motor_core=loss.core_w,
@@ -142,7 +158,10 @@ def derivatives(
     )
     aux = Aux(
         motor_speed_rad_s=omega_m, crank_speed_rad_s=omega_c,
-        motor_torque_nm=tau_em, pedal_torque_nm=effort.crank_torque_nm,
+        motor_torque_nm=tau_em,
+        pedal_torque_nm=jnp.where(u.rider_mode == rider.BACKPEDAL, -rp.backpedal_torque_nm,
+                                  effort.crank_torque_nm),
+        walk_push_n=f_walk,
         rider_power_w=effort.power_w, pack_voltage_v=pack.voltage_v,
         pack_current_a=pack.current_a, pack_ocv_v=battery.ocv_v(bp, s.soc),
         battery_infeasible=pack.infeasible,

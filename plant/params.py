@@ -261,6 +261,13 @@ class RiderParams:
     (A 500 W / 60 Nm sprinter reaches 25 km/h on the reference cycle's climb, not on
     its descent as plant.md expects.)
     ``min_crank_speed_rad_s`` w_min 1 rad/s keeps the power limit finite at standstill.
+
+    Besides pedalling (legal.md's rider states, :mod:`plant.rider`): ``mass_kg`` 85 kg of
+    the vehicle's 180 kg is the rider (plant.md), off the vehicle while walking beside
+    it; the walking push F = ``walk_push_n`` (1 - v / ``walk_push_zero_mps``), 40 N
+    fading to 0 at 5 km/h (legal.md) and held back by the rider beyond it, within
+    +-``walk_push_n``; back-pedalling turns the crank backward on its freewheel with
+    ``backpedal_torque_nm`` 10 Nm (a gentle backward push: the crank sensor's sign test).
     """
 
     critical_power_w: float = 150.0
@@ -272,6 +279,10 @@ class RiderParams:
     recovery_tau_a_s: float = 546.0
     recovery_tau_rate_per_w: float = 0.01
     recovery_tau_b_s: float = 316.0
+    mass_kg: float = 85.0
+    walk_push_n: float = 40.0
+    walk_push_zero_mps: float = 5.0 / 3.6
+    backpedal_torque_nm: float = 10.0
 
 
 @jax.tree_util.register_dataclass

@@ -3,14 +3,14 @@
 :class:`TickStepper` compiles :func:`plant.step.step` once (in ``__init__``) for a
 fixed ``PlantParams`` (baked into the program as constants) and keeps, on the
 device, one flat float64 vector ``z``: the state followed by the last call's
-output row. Each :meth:`TickStepper.tick` writes the four inputs into a small
+output row. Each :meth:`TickStepper.tick` writes the six inputs into a small
 host array it reuses, runs one jitted call ``z' = span(z, u, n)`` (the trip count
 ``n`` a device scalar made once) and reads ``z'`` back as one array whose tail is
 the row, column ``i`` = ``OUTPUT_FIELDS[i]``. One array in and one out, no
 per-call conversions of Python values: ``benchmarks/plant_tick.py`` measures what
 is left. :class:`PeriodStepper` runs a control period's ticks in one such call;
-both run the same compiled loop (:func:`_span`), so their ticks are bit for bit
-the same.
+both run the same compiled loop (:func:`_span`), so their states are bit for bit
+the same (an output may differ in its last bit: ``tests/test_plant_realtime.py``).
 
 Errors inside jit are values (``TickOutputs.error``); this is the boundary where
 they become exceptions: a nonzero error raises :class:`plant.errors.TwinStepError`
@@ -61,7 +61,8 @@ def describe_error(error_bits: float) -> list[str]:
 def _flat_tick(params: PlantParams, x: Any, u: Any) -> tuple[Any, Any]:
     """One tick on the flat state vector of :func:`plant.partition.to_vector`."""
     xf, xs, state = from_vector(x)
-    s_end, xf1, xs1, out = advance(params, state, xf, xs, TickInputs(u[0], u[1], u[2], u[3]))
+    s_end, xf1, xs1, out = advance(params, state, xf, xs, TickInputs(*(u[i] for i in
+                                                                         range(N_INPUTS))))
     stored = [getattr(s_end.stored_start, n) for n in STORED_TERMS]
     return jnp.concatenate([xf1, xs1, jnp.stack([s_end.time_s, *stored])]), jnp.stack(out)
 
@@ -70,6 +71,7 @@ N_STATE = N_FAST + N_SLOW + 1 + len(STORED_TERMS)
 """Length of the flat state vector (:func:`plant.partition.to_vector`: fast, slow, time, stored)."""
 
 N_OUTPUTS = len(OUTPUT_FIELDS)
+N_INPUTS = len(TickInputs._fields)
 
 
 def _span(params: PlantParams, ticks: int) -> Any:
@@ -132,7 +134,7 @@ class TickStepper:
         self._z = _packed(state0, 1)
         self._fn = _span(self.params, 1)
         self._one = _trip_counts(1)[1]
-        self._u = np.zeros((1, 4))
+        self._u = np.zeros((1, N_INPUTS))
         self.index: dict[str, int] = {name: i for i, name in enumerate(OUTPUT_FIELDS)}
         self._error_col = N_STATE + self.index["error"]
         self.ticks = 0
@@ -142,8 +144,11 @@ class TickStepper:
                   tick_s, substeps, N_OUTPUTS)
 
     def tick(self, iq_request_a: float, ambient_temp_k: float, wind_mps: float,
-             target_speed_mps: float) -> np.ndarray:
+             target_speed_mps: float, *, rider_mode: float = 0.0,
+             brake_force_n: float = 0.0) -> np.ndarray:
         """Advance one tick; return the outputs as a float64 array (column i = OUTPUT_FIELDS[i]).
+
+        The inputs are :class:`plant.step.TickInputs`' (``rider_mode``: plant.rider's).
 
         Raises :class:`plant.errors.TwinStepError` when the step reports an error value; the
         state is then left as it was before the call.
@@ -153,22 +158,25 @@ class TickStepper:
         u[0, 1] = ambient_temp_k
         u[0, 2] = wind_mps
         u[0, 3] = target_speed_mps
+        u[0, 4] = rider_mode
+        u[0, 5] = brake_force_n
         z = self._fn(self._z, u, self._one)
         host = np.asarray(z)
         if host[self._error_col] != 0.0:
             self._raise(host[N_STATE:], (iq_request_a, ambient_temp_k, wind_mps,
-                                         target_speed_mps))
+                                         target_speed_mps, rider_mode, brake_force_n))
         self._z = z
         self.ticks += 1
         return host[N_STATE:]
 
-    def _raise(self, row: np.ndarray, inputs: tuple[float, float, float, float]) -> None:
+    def _raise(self, row: np.ndarray, inputs: tuple[float, ...]) -> None:
         err = row[self.index["error"]]
         names = ", ".join(describe_error(err)) or f"error {err}"
         raise TwinStepError(
             f"plant step failed at t = {self.time_s:.6f} s (tick {self.ticks}): {names}; "
             f"inputs iq_request_a={inputs[0]!r}, ambient_temp_k={inputs[1]!r}, "
-            f"wind_mps={inputs[2]!r}, target_speed_mps={inputs[3]!r}; state kept",
+            f"wind_mps={inputs[2]!r}, target_speed_mps={inputs[3]!r}, "
+            f"rider_mode={inputs[4]!r}, brake_force_n={inputs[5]!r}; state kept",
             outputs=row, error_bits=int(err))
 
     @property
@@ -201,7 +209,7 @@ class PeriodStepper:
     The same compiled loop as :class:`TickStepper` (:func:`_span`), run over the
     period's ticks in one call, with a current reference per tick. For
     clock-slaved runs (LOCKSTEP), where the controller's command only changes at
-    period boundaries: bit for bit the ticks :class:`TickStepper` would compute,
+    period boundaries: bit for bit the states :class:`TickStepper` would compute,
     with a tenth of the dispatch overhead.
     """
 
@@ -216,7 +224,7 @@ class PeriodStepper:
         self._fn = _span(self.params, ticks)
         self._n = _trip_counts(ticks)
         self._z = _packed(state0, ticks)
-        self._u = np.zeros((ticks, 4))
+        self._u = np.zeros((ticks, N_INPUTS))
         self._u[:, 1] = 298.15
         self._pending: Any = None
         self.index: dict[str, int] = {name: i for i, name in enumerate(OUTPUT_FIELDS)}
@@ -224,17 +232,20 @@ class PeriodStepper:
         jax.block_until_ready(self._fn(self._z, self._u, self._n[ticks]))
 
     def period(self, iq_request_a: np.ndarray, ambient_temp_k: float, wind_mps: float,
-               target_speed_mps: float) -> np.ndarray:
+               target_speed_mps: float, *, rider_mode: float = 0.0,
+               brake_force_n: float = 0.0) -> np.ndarray:
         """Advance ``ticks`` ticks (tick j with ``iq_request_a[j]``); row j is tick j's outputs.
 
         Raises :class:`plant.errors.TwinStepError` if any tick reports an error value; the
         state is then left as it was before the call.
         """
         return self.advance(iq_request_a, self.ticks, ambient_temp_k, wind_mps,
-                            target_speed_mps)
+                            target_speed_mps, rider_mode=rider_mode,
+                            brake_force_n=brake_force_n)
 
     def advance(self, iq_request_a: np.ndarray, n: int, ambient_temp_k: float, wind_mps: float,
-                target_speed_mps: float, *, commit: bool = True) -> np.ndarray:
+                target_speed_mps: float, *, rider_mode: float = 0.0,
+                brake_force_n: float = 0.0, commit: bool = True) -> np.ndarray:
         """Advance ``n`` (1..``ticks``) ticks in one dispatch; rows ``0..n-1`` are theirs.
 
         The same compiled loop for any ``n`` (its trip count is an argument), so a
@@ -252,6 +263,8 @@ class PeriodStepper:
         u[:, 1] = ambient_temp_k
         u[:, 2] = wind_mps
         u[:, 3] = target_speed_mps
+        u[:, 4] = rider_mode
+        u[:, 5] = brake_force_n
         z = self._fn(self._z, u, self._n[n])
         rows = np.asarray(z)[N_STATE:].reshape(self.ticks, N_OUTPUTS)[:n]
         bad = np.flatnonzero(rows[:, self._error_col])
@@ -263,7 +276,8 @@ class PeriodStepper:
                 f"t = {float(from_vector(self._z[:N_STATE])[2].time_s):.6f} s: {names}; "
                 f"iq_request_a={[float(v) for v in iq_request_a[:n]]!r}, "
                 f"ambient_temp_k={ambient_temp_k!r}, wind_mps={wind_mps!r}, "
-                f"target_speed_mps={target_speed_mps!r}; state kept",
+                f"target_speed_mps={target_speed_mps!r}, rider_mode={rider_mode!r}, "
+                f"brake_force_n={brake_force_n!r}; state kept",
                 outputs=rows[bad[0]], error_bits=int(err))
         if commit:
             self._z = z

@@ -5,6 +5,17 @@ Equations and symbols: :class:`plant.params.RiderParams`. While the rider pedals
 the wheel speed divided by the chain ratio and the rider only ever pushes (torque >= 0);
 not pedalling, the rider gives no torque and the crank stands on its freewheel (the
 step's cadence output is 0).
+
+Besides riding, the rider's state (the tick input ``rider_mode``, legal.md's events):
+
+- :data:`RIDE` (0): seated, pedalling toward the target speed (or not, target <= 0);
+- :data:`BACKPEDAL` (1): seated, turning the crank backward on its freewheel: no drive,
+  the crank sensor reads ``-backpedal_torque_nm`` (sent as Cadence 0, icd.md 1.1);
+- :data:`WALK` (2): walking beside the bike, pushing it (:func:`walk_push_n`); their
+  85 kg are off the vehicle (the road's rolling and grade forces and the inertia the
+  forces accelerate are the bike's and its cargo's), and the work they do on their own
+  body is theirs (:func:`walking_power_w`), so the audit's stored energies stay those of
+  the whole mass and close without a jump when the rider gets off or on.
 """
 
 from __future__ import annotations
@@ -13,6 +24,11 @@ from typing import Any, NamedTuple
 
 from plant._jax import jnp
 from plant.params import RiderParams
+
+RIDE = 0.0
+BACKPEDAL = 1.0
+WALK = 2.0
+MODES = {"ride": RIDE, "backpedal": BACKPEDAL, "walk": WALK}
 
 
 class RiderEffort(NamedTuple):
@@ -44,3 +60,16 @@ def effort(
         + rp.recovery_tau_b_s
     rate = jnp.where(below_cp < 0.0, below_cp, (rp.w_prime_j - w_prime_j) / tau_rec)
     return RiderEffort(crank_torque_nm=torque, power_w=power, w_prime_rate_w=rate)
+
+
+def walk_push_n(rp: RiderParams, speed_mps: Any) -> Any:
+    """The walking rider's push on the bike: 40 N (1 - v / 5 km/h), within +-40 N (above
+    10 km/h, or rolling backward, the rider holds or shoves the bike as hard as they can)."""
+    return rp.walk_push_n * jnp.clip(1.0 - speed_mps / rp.walk_push_zero_mps, -1.0, 1.0)
+
+
+def walking_power_w(rp: RiderParams, push_n: Any, speed_mps: Any, accel_mps2: Any,
+                    gravity_mps2: Any, sin_theta: Any) -> Any:
+    """What the walking rider puts in: the push on the bike and the work on their own body
+    (accelerating it and lifting it on a grade), m_r (dv/dt + g sin(theta)) v + F v."""
+    return (push_n + rp.mass_kg * (accel_mps2 + gravity_mps2 * sin_theta)) * speed_mps

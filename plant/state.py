@@ -22,8 +22,8 @@ from plant.vehicle import rotating_mass_kg
 # Power flows, each integrated into ``EnergyFlows.<name>`` (J). See plant/audit.py for the
 # boundary (which are in, out, or reported only).
 FLOW_TERMS: tuple[str, ...] = (
-    "human", "tow", "battery_terminal", "battery_internal",
-    "aero", "rolling", "grade", "bearing", "gear",
+    "human", "walking", "tow", "battery_terminal", "battery_internal",
+    "aero", "rolling", "grade", "bearing", "brake", "gear",
     "motor_copper", "motor_core", "shaft_friction", "power_stage",
 )
 # Stored energies (J), computed from the state; outputs report their change since the start.
@@ -37,16 +37,19 @@ STORED_TERMS: tuple[str, ...] = (
 class EnergyFlows:
     """Time integrals (J) of the plant's power flows since the run started.
 
-    human: rider crank power tau_c omega_c; tow: external force F_tow v;
+    human: rider crank power tau_c omega_c; walking: the walking rider's push and the work
+    on their own body (:func:`plant.rider.walking_power_w`); tow: external force F_tow v;
     battery_terminal: V I at the pack terminals (> 0 discharging);
     battery_internal: Joule heat in the pack I^2 R0 + V1^2/R1 + V2^2/R2;
-    aero, rolling, grade, bearing: each road-load force times v;
+    aero, rolling, grade, bearing: each road-load force times v (grade: of the whole
+    mass, the potential energy's rate); brake: the brake's heat F_brake v;
     gear: reduction loss tau_gear omega_m; motor_copper: 1.5 R_s i_q^2;
     motor_core: tau_core omega_m; shaft_friction: b_m omega_m^2;
     power_stage: inverter conduction plus switching loss.
     """
 
     human: Any
+    walking: Any
     tow: Any
     battery_terminal: Any
     battery_internal: Any
@@ -54,6 +57,7 @@ class EnergyFlows:
     rolling: Any
     grade: Any
     bearing: Any
+    brake: Any
     gear: Any
     motor_copper: Any
     motor_core: Any

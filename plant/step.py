@@ -11,7 +11,8 @@ inputs) give the same bits. Wrap it in ``jax.jit`` (or use
 Errors inside jit are values: ``TickOutputs.error`` is a bit mask,
 1 = the new state is not finite, 2 = the pack could not deliver the power the
 stage drew (its terminal equation had no real solution), 4 = a non-finite input
-(it was replaced: iq request 0 A, ambient 298.15 K, wind 0, target speed 0).
+(it was replaced: iq request 0 A, ambient 298.15 K, wind 0, target speed 0, rider mode
+RIDE, brake force 0).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from plant.integrate import rk4_step
 from plant.motor import current_reference_a
 from plant.params import PlantParams
 from plant.partition import IQ_INDEX, SPEED_INDEX, assemble, fast_vector, slow_vector
+from plant.rider import RIDE
 from plant.route import altitude_at, grade_at
 from plant.state import FLOW_TERMS, STORED_TERMS, PlantState, stored_energy
 
@@ -43,13 +45,17 @@ class TickInputs(NamedTuple):
 
     iq_request_a: q-axis current reference from the controller (A);
     ambient_temp_k: air temperature (K); wind_mps: headwind (m/s, negative = tailwind);
-    target_speed_mps: the speed the rider pedals toward (m/s, <= 0: not pedalling).
+    target_speed_mps: the speed the rider pedals toward (m/s, <= 0: not pedalling);
+    rider_mode: :data:`plant.rider.RIDE` (seated, the default), ``BACKPEDAL`` or ``WALK``;
+    brake_force_n: the brake lever's force at the wheel (N, clipped at 0).
     """
 
     iq_request_a: Any
     ambient_temp_k: Any
     wind_mps: Any
     target_speed_mps: Any
+    rider_mode: Any = 0.0
+    brake_force_n: Any = 0.0
 
 
 class TickOutputs(NamedTuple):
@@ -75,6 +81,9 @@ class TickOutputs(NamedTuple):
     pedal_torque_nm: Any
     rider_power_w: Any
     cadence_rpm: Any
+    rider_mode: Any
+    walk_push_n: Any
+    brake_force_n: Any
     w_prime_j: Any
     motor_speed_rpm: Any
     iq_a: Any
@@ -101,6 +110,7 @@ class TickOutputs(NamedTuple):
     cross_down_speed_kmh: Any
     error: Any
     e_human_j: Any
+    e_walking_j: Any
     e_tow_j: Any
     e_battery_terminal_j: Any
     e_battery_internal_j: Any
@@ -108,6 +118,7 @@ class TickOutputs(NamedTuple):
     e_rolling_j: Any
     e_grade_j: Any
     e_bearing_j: Any
+    e_brake_j: Any
     e_gear_j: Any
     e_motor_copper_j: Any
     e_motor_core_j: Any
@@ -190,11 +201,12 @@ def sanitize(params: PlantParams, inputs: TickInputs) -> tuple[Drive, Any]:
     """Replace non-finite inputs by safe values, clip the current reference; flag bad input."""
     values = [jnp.asarray(x, dtype=jnp.float64) for x in inputs]
     finite = [jnp.isfinite(x) for x in values]
-    defaults = (0.0, DEFAULT_AMBIENT_K, 0.0, 0.0)
+    defaults = (0.0, DEFAULT_AMBIENT_K, 0.0, 0.0, 0.0, 0.0)
     clean = [jnp.where(ok, x, d) for x, ok, d in zip(values, finite, defaults, strict=True)]
-    bad = ~(finite[0] & finite[1] & finite[2] & finite[3])
+    bad = ~(finite[0] & finite[1] & finite[2] & finite[3] & finite[4] & finite[5])
     drive = Drive(iq_ref_a=current_reference_a(params.power_stage, clean[0]),
-                  ambient_temp_k=clean[1], wind_mps=clean[2], target_speed_mps=clean[3])
+                  ambient_temp_k=clean[1], wind_mps=clean[2], target_speed_mps=clean[3],
+                  rider_mode=clean[4], brake_force_n=jnp.maximum(clean[5], 0.0))
     return drive, bad
 
 
@@ -315,9 +327,13 @@ def _outputs(params: PlantParams, s: PlantState, drive: Drive, aux: Aux, acc: _C
         distance_m=s.distance_m,
         pedal_torque_nm=aux.pedal_torque_nm,
         rider_power_w=aux.rider_power_w,
-        # not pedalling, the crank stands on its freewheel (plant.md's rider row)
-        cadence_rpm=jnp.where(drive.target_speed_mps > 0.0,
+        # not pedalling, the crank stands on its freewheel (plant.md's rider row); walking
+        # or back-pedalling, the crank sensor sees no forward cadence (icd.md 1.1)
+        cadence_rpm=jnp.where((drive.target_speed_mps > 0.0) & (drive.rider_mode == RIDE),
                               aux.crank_speed_rad_s * RAD_S_TO_RPM, 0.0),
+        rider_mode=jnp.asarray(drive.rider_mode, dtype=f64),
+        walk_push_n=aux.walk_push_n,
+        brake_force_n=drive.brake_force_n,
         w_prime_j=s.w_prime_j,
         motor_speed_rpm=aux.motor_speed_rad_s * RAD_S_TO_RPM,
         iq_a=s.iq_a,

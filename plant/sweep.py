@@ -8,9 +8,10 @@ control law is shared. One run of the soak is a chain of dependent scalar
 operations (each RK4 stage waits for the previous one); a batch gives the CPU
 independent work instead. Measured here (``benchmarks/plant_tick.py`` prints
 both), 256 soak variants run at 602 simulated seconds per wall second in
-aggregate against 394 for one run alone: only 1.5x (why the vectorised kernels
-gain so little has not been profiled yet). It answers "which variant is the
-worst case" in one call.
+aggregate against 394 for one run alone: only 1.5x (the batched program's 601
+loop fusions each write a batch-sized buffer the next one reads, where one run's
+scalars stay in registers: ``plant/README.md``, "Why the batch buys so little"). It
+answers "which variant is the worst case" in one call.
 
 Every variant must have the same structure: routes with the same number of rows,
 the same battery-thermal switch, schedules of the same length. A variant's trace

@@ -36,16 +36,18 @@ def equivalent_mass_kg(params: PlantParams) -> Any:
     return params.vehicle.mass_kg + rotating_mass_kg(params)
 
 
-def road_load(vp: VehicleParams, speed_mps: Any, wind_mps: Any, sin_theta: Any) -> RoadLoad:
+def road_load(vp: VehicleParams, speed_mps: Any, wind_mps: Any, sin_theta: Any,
+              mass_kg: Any = None) -> RoadLoad:
     """Aero (against the airspeed v + headwind), smoothed rolling, grade and bearing forces.
 
-    ``sin_theta`` is sin(atan(grade)) at the vehicle's position.
+    ``sin_theta`` is sin(atan(grade)) at the vehicle's position; ``mass_kg`` the mass on
+    the wheels (default the vehicle's; less the rider's while they walk beside it).
     """
     airspeed = speed_mps + wind_mps
     aero = 0.5 * vp.air_density_kg_m3 * vp.cda_m2 * airspeed * jnp.sqrt(
         airspeed * airspeed + vp.drag_eps_m2_s2)
     sign = jnp.tanh(speed_mps / vp.roll_speed_scale_mps)
-    m_g = vp.mass_kg * vp.gravity_mps2
+    m_g = (vp.mass_kg if mass_kg is None else mass_kg) * vp.gravity_mps2
     rolling = vp.crr * m_g * sign
     grade_n = m_g * sin_theta
     omega_w = speed_mps / vp.wheel_radius_m

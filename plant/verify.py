@@ -118,14 +118,16 @@ def coast_analytic_terminal_mps(p: PlantParams, grade: float) -> float:
     return math.sqrt(push / (0.5 * vp.air_density_kg_m3 * vp.cda_m2))
 
 
-def coast_drag_n(p: PlantParams, speed_mps: float) -> dict[str, float]:
+def coast_drag_n(p: PlantParams, speed_mps: float,
+                 mass_kg: float | None = None) -> dict[str, float]:
     """Every force against the bike coasting at ``speed_mps`` (N): no rider, iq = 0, still air.
 
     The plant's own component laws at one operating point; ``motor`` is the drag of the
     rotor (core loss, shaft friction) and of the reduction, referred to the contact patch.
+    ``mass_kg``: the mass on the wheels (default the vehicle's; the rider walking, less).
     """
     vp, dp = p.vehicle, p.drivetrain
-    load = road_load(vp, speed_mps, 0.0, 0.0)
+    load = road_load(vp, speed_mps, 0.0, 0.0, mass_kg)
     omega_m = dp.motor_coupled * dp.reduction * (speed_mps / vp.wheel_radius_m)
     loss = motor_losses(p.motor, p.power_stage, 0.0, omega_m, 0.0, 0.0)
     f_motor, _ = motor_force_n(p, -loss.core_torque_nm - loss.friction_torque_nm, omega_m)

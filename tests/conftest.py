@@ -46,10 +46,25 @@ def pytest_configure(config: pytest.Config) -> None:
     jax.config.update("jax_enable_x64", True)
 
 
+def _shared_fixtures(item: pytest.Item) -> list[str]:
+    """The module- or session-scoped fixtures of the project's own (not pytest's, such as
+    tmp_path_factory) that a test uses: those that run once for many tests."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return []
+    return sorted(name for name, defs in info.name2fixturedefs.items()
+                  if defs and defs[-1].scope in ("module", "session") and defs[-1].baseid)
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     sealed = in_sealed_namespace()
     vcan = has_vcan0()
     for item in items:
+        # under pytest-xdist (scripts/test, --dist loadgroup) the tests of a module that
+        # share its module-scoped fixtures (a soak run, a campaign) stay on one worker, so
+        # each fixture runs once; every other test goes wherever a worker is free
+        if _shared_fixtures(item) and item.module is not None:
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
         if "sealed" in item.keywords and not sealed:
             item.add_marker(pytest.mark.skip(
                 reason="needs a private loopback-only network namespace so that no "

@@ -73,8 +73,8 @@ CUT_KMH = 25.0
 
 ALL_GATES = ("cutoff_command", "cutoff_torque", "reengage_hysteresis", "current_cap", "derating",
              "winding_limit", "sensor_timeout_reaction", "fault_reaction", "fault_tolerance",
-             "fault_latch", "run_on", "pedal_only_assist", "activation", "cutoff_tolerance",
-             "assist_ratio", "e2e_integrity", "command_timing",
+             "fault_latch", "run_on", "brake_cutoff", "pedal_only_assist", "activation",
+             "walk_assist", "cutoff_tolerance", "assist_ratio", "e2e_integrity", "command_timing",
              "energy_audit", "bench_health")
 
 

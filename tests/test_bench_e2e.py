@@ -312,6 +312,7 @@ def soak_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Run]:
 
 
 @pytest.mark.slow
+@pytest.mark.release  # the 1800 s soak pair: scripts/test runs it last, in its budget
 @pytest.mark.timeout(3600)
 def test_soak_passes_with_derating_in_band(soak_runs: dict[str, Run]) -> None:
     run = soak_runs["reference"]
@@ -345,6 +346,7 @@ def _limited(argv: list[str]) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.mark.slow
+@pytest.mark.release  # the 1800 s soak pair: scripts/test runs it last, in its budget
 @pytest.mark.timeout(3600)
 def test_the_soak_is_checked_and_reported_in_bounded_memory(soak_runs: dict[str, Run],
                                                             tmp_path: Path) -> None:
@@ -364,6 +366,7 @@ def test_the_soak_is_checked_and_reported_in_bounded_memory(soak_runs: dict[str,
 
 
 @pytest.mark.slow
+@pytest.mark.release  # the 1800 s soak pair: scripts/test runs it last, in its budget
 @pytest.mark.timeout(3600)
 def test_soak_without_derating_fails(soak_runs: dict[str, Run]) -> None:
     run = soak_runs["no-derate"]
@@ -420,6 +423,7 @@ def test_a_thinned_state_log_keeps_every_frame_and_the_live_verdicts(tmp_path: P
 
 
 @pytest.mark.slow
+@pytest.mark.release  # the 1800 s soak pair: scripts/test runs it last, in its budget
 @pytest.mark.timeout(3600)
 def test_the_soak_cut_short_is_recovered_in_bounded_memory(soak_runs: dict[str, Run],
                                                           tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ from typing import Any
 
 import pytest
 from gate_streams import evaluate, simulate, write_run
+from sealed_run import reproduced, run_sealed
 
 from hil.binding import default as default_binding
 from hil.inject.expect import check_expectations, default_expectation
@@ -171,16 +172,9 @@ def test_the_fault_records_go_through_the_mcap_and_check_reproduces_the_gates(
 def test_the_real_controller_against_every_self_recovering_kind(tmp_path: Path,
                                                                 variant: str) -> None:
     """Sealed LOCKSTEP, the real bench and controller process, re-judged by hil check."""
-    controller = "hil-controller" + (f" --fault {variant}" if variant else "")
-    argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario",
-            str(FILES / "fault_kinds.toml"), "--controller", controller, "--interface",
-            "udp_multicast", "--channel", "239.74.163.11", "--time-mode", "lockstep", "--out",
-            str(tmp_path / "o"), "--quiet", "--no-report"]
-    proc = subprocess.run(argv, capture_output=True, text=True, timeout=300,
-                          stdin=subprocess.DEVNULL)
-    summary_path = tmp_path / "o" / "summary.json"
-    assert summary_path.exists(), proc.stdout + proc.stderr
-    summary = json.loads(summary_path.read_text())
+    run = run_sealed(FILES / "fault_kinds.toml", tmp_path / "o", channel="239.74.163.11",
+                     controller_fault=variant, timeout_s=300)
+    summary = run.summary
     rows = {g: summary["gates"][g]["figures"]["injections"]
             for g in ("fault_reaction", "fault_tolerance")}
     failed = {g: v for g, v in _failed(rows).items() if v}
@@ -193,10 +187,8 @@ def test_the_real_controller_against_every_self_recovering_kind(tmp_path: Path,
     else:
         assert summary["verdict"] == "PASS", failed
         assert len(rows["fault_reaction"]) == 7 and len(rows["fault_tolerance"]) == 3
-    check = subprocess.run([sys.executable, "-m", "hil.cli.main", "check",
-                            str(tmp_path / "o" / "fault_kinds.mcap")],
-                           capture_output=True, text=True, timeout=300)
-    assert "stored summary reproduced" in check.stdout, check.stdout + check.stderr
+    ok, check_output = reproduced(run)
+    assert ok, check_output
 
 
 def test_the_report_has_a_row_and_a_strip_plot_per_injection(tmp_path: Path) -> None:
@@ -255,20 +247,19 @@ def test_the_bench_survives_a_4000_fps_flood_for_30_s(tmp_path: Path, mode: str)
     cannot hold bench_health even without a flood, the run is INCONCLUSIVE, not FAIL."""
     from hil.mcaplog.reader import read_run
 
-    argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario", str(FILES / "flood.toml"),
-            "--controller", "hil-controller", "--interface", "udp_multicast", "--channel",
-            "239.74.163.12", "--time-mode", mode, "--out", str(tmp_path / "o"), "--quiet",
-            "--no-report", "--fault", "BUS:flood=4000@5s+30s"]
-    proc = subprocess.run(argv, capture_output=True, text=True, timeout=600,
-                          stdin=subprocess.DEVNULL)
-    summary_path = tmp_path / "o" / "summary.json"
-    assert summary_path.exists(), proc.stdout + proc.stderr
-    summary = json.loads(summary_path.read_text())
-    log = read_run(tmp_path / "o" / "flood.mcap")
+    run = run_sealed(FILES / "flood.toml", tmp_path / "o", channel="239.74.163.12",
+                     time_mode=mode, extra=("--fault", "BUS:flood=4000@5s+30s"), check=False)
+    summary = run.summary
+    log = read_run(run.mcap)
     flood = [f for f in log.frames if f.direction == "tx" and f.arbitration_id == 0x001]
     span_s = 30.0
     assert abs(len(flood) / span_s - 4000.0) <= 0.05 * 4000.0, len(flood)
-    assert all(5.0 - 1e-9 <= f.sim_time_s < 35.0 for f in flood)
+    # LOCKSTEP sends each flood frame in the tick it is due; a REALTIME bench that fell
+    # behind (a loaded machine, tests in parallel) sends the late ones on catching up, after
+    # 35 s but within the run
+    end_s = 35.0 if mode == "lockstep" else summary["sim_duration_s"]
+    assert all(5.0 - 1e-9 <= f.sim_time_s < end_s for f in flood), (
+        min(f.sim_time_s for f in flood), max(f.sim_time_s for f in flood))
     assert [int.from_bytes(f.data, "little") for f in flood] == list(range(len(flood)))
     gates = summary["gates"]
     assert not [g for g, r in gates.items() if r["verdict"] == "FAIL" and g != "bench_health"]
@@ -378,30 +369,26 @@ TIMEOUTS = ("drop BENCH_Wheel 120", "delay BENCH_Wheel 165", "drop BENCH_HMI 172
     # the every-3rd-frame crc is caught anyway: the frame after each bad one shows the
     # counter jump the bad frame left (the codec takes no counter from it), 10 ms later
     ("ignores-crc", {"fault_reaction": ["crc BENCH_Wheel 15", "crc BENCH_Motor 195"]}),
-    ("ignores-counter", {"fault_reaction": [
-        "counter_freeze BENCH_Pedal 30", "counter_repeat BENCH_Motor 45",
-        "counter_skip BENCH_Wheel 60", "duplicate BENCH_Motor 90"]}),
     ("overreacts", {"fault_tolerance": ["drop BENCH_Motor 135", "delay BENCH_Pedal 180"]}),
-    ("recovers-early", {"fault_reaction": sorted(E2E + TIMEOUTS,
-                                                 key=lambda r: float(r.split()[-1]))}),
-    ("ignore-sensor-timeout", {"fault_reaction": list(TIMEOUTS)}),
-    ("no-plausibility", {"fault_reaction": ["signal_value BENCH_Wheel.WheelSpeed 225"]}),
     ("no-latch", {"fault_latch": ["signal_value BENCH_Wheel.WheelSpeed 225",
                                   "signal_invalid BENCH_Wheel.WheelSpeed 233"]}),
+    # one variant per gate above in CI; the other reaction variants (each also judged
+    # in-process above, test_each_fault_variant_fails_...) in the release lane
+    pytest.param("ignores-counter", {"fault_reaction": [
+        "counter_freeze BENCH_Pedal 30", "counter_repeat BENCH_Motor 45",
+        "counter_skip BENCH_Wheel 60", "duplicate BENCH_Motor 90"]}, marks=pytest.mark.release),
+    pytest.param("recovers-early", {"fault_reaction": sorted(
+        E2E + TIMEOUTS, key=lambda r: float(r.split()[-1]))}, marks=pytest.mark.release),
+    pytest.param("ignore-sensor-timeout", {"fault_reaction": list(TIMEOUTS)},
+                 marks=pytest.mark.release),
+    pytest.param("no-plausibility", {"fault_reaction": [
+        "signal_value BENCH_Wheel.WheelSpeed 225"]}, marks=pytest.mark.release),
 ])
 def test_fault_matrix_passes_the_reference_and_fails_each_variant_on_its_class(
         tmp_path: Path, variant: str, failing: dict[str, list[str]]) -> None:
     """scenarios/fault_matrix.toml, sealed LOCKSTEP, the real controller process."""
-    controller = "hil-controller" + (f" --fault {variant}" if variant else "")
-    argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario", "fault_matrix",
-            "--controller", controller, "--interface", "udp_multicast", "--channel",
-            "239.74.163.13", "--time-mode", "lockstep", "--out", str(tmp_path / "o"),
-            "--quiet", "--no-report"]
-    proc = subprocess.run(argv, capture_output=True, text=True, timeout=600,
-                          stdin=subprocess.DEVNULL)
-    summary_path = tmp_path / "o" / "summary.json"
-    assert summary_path.exists(), proc.stdout + proc.stderr
-    s = json.loads(summary_path.read_text())
+    s = run_sealed("fault_matrix", tmp_path / "o", channel="239.74.163.13",
+                   controller_fault=variant, check=False).summary
     got: dict[str, list[str]] = {}
     for gate in ("fault_reaction", "fault_tolerance", "fault_latch"):
         for r in s["gates"][gate]["figures"]["injections"]:

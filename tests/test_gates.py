@@ -24,8 +24,9 @@ from hil.scenario import load as load_scenario
 
 GATES_MD_ORDER = ("cutoff_command", "cutoff_torque", "reengage_hysteresis", "current_cap",
                   "derating", "winding_limit", "sensor_timeout_reaction", "fault_reaction",
-                  "fault_tolerance", "fault_latch", "run_on", "pedal_only_assist",
-                  "activation", "cutoff_tolerance", "assist_ratio",
+                  "fault_tolerance", "fault_latch", "run_on", "brake_cutoff",
+                  "pedal_only_assist", "activation", "walk_assist", "cutoff_tolerance",
+                  "assist_ratio",
                   "e2e_integrity",
                   "command_timing", "energy_audit", "bench_health")
 

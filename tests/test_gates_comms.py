@@ -187,6 +187,57 @@ def test_too_many_periods_out_of_tolerance_fail_live():
     assert g.figures["period_max_s"] == pytest.approx(0.02, abs=1e-9)
 
 
+def test_the_short_period_after_a_command_the_machine_made_late_is_excused_with_it():
+    """The controller waited for a CPU in 0.24..0.25 s, so its command of 0.25 s came 4 ms
+    late (a 14 ms period, overlapping that bench fault) and the next on time (6 ms, in a
+    period without one): the short period is the late one's other half, excused with it.
+    Without the fault both count."""
+    def judged(overrun_at_s: tuple[float, ...]) -> dict:
+        run = simulate(duration_s=0.5, overrun_at_s=overrun_at_s)
+        late = next(c for c in run.commands if abs(c.sim_time_s - 0.25) < 1e-9)
+        late.sim_time_s = 0.254
+        result, _, _ = run_gates(run)
+        return result.gates["command_timing"].figures
+
+    excused = judged((0.24,))
+    assert excused["excused_periods"] == 2 and excused["out_of_tolerance"] == 0
+    blamed = judged(())
+    assert blamed["excused_periods"] == 0 and blamed["out_of_tolerance"] == 2
+
+
+def test_commands_after_the_runs_last_period_are_not_judged():
+    """REALTIME: a controller on its own timer goes on commanding until it reads RunState
+    STOPPED; those commands come after the last period record, when nothing says how the
+    bench was doing, and the plant no longer runs. Three out of tolerance (14 and 17 ms
+    apart) there are not counted; the same three in the last periods of the run are."""
+    from dataclasses import replace
+
+    def late_tail(first_s: float) -> tuple[Verdict, dict]:
+        run = simulate(duration_s=0.5, thresholds={
+            "command_timing": {"min_in_tolerance_fraction": 1.0}})
+        last = run.commands[-1]
+        extra = [replace(last, sim_time_s=round(first_s + dt, 9)) for dt in (0.0, 0.014, 0.031)]
+        records = list(run.records)
+        if first_s < run.end.sim_time_s:  # inside the run: before the last period's record
+            at = records.index(run.periods()[-1])
+            records[at:at] = extra
+        else:
+            records.extend(extra)
+        for i, r in enumerate(records):
+            r.seq = i + 1
+        run.end.seq = len(records) + 1
+        result, _, _ = run_gates(replace(run, records=records))
+        g = result.gates["command_timing"]
+        return g.verdict, g.figures
+
+    verdict, figures = late_tail(0.5005)  # the run ends at 0.5 s
+    assert verdict is Verdict.PASS
+    assert figures["commands_after_end"] == 3 and figures["out_of_tolerance"] == 0
+    verdict, figures = late_tail(0.4605)
+    assert verdict is Verdict.FAIL and figures["commands_after_end"] == 0
+    assert figures["out_of_tolerance"] >= 2
+
+
 def test_controller_lost_fails_command_timing():
     result, _, _ = run_gates(simulate(duration_s=0.5, stop_reason="controller_lost"))
     g = result.gates["command_timing"]

@@ -166,7 +166,8 @@ def test_a_live_viewer_gets_what_the_mcap_holds_and_a_stuck_one_changes_nothing(
     limits = [json.loads(m.data) for m in session.messages if m.topic == "/bench/limits"]
     assert limits[0]["cutoff_kmh"] == 25.0 and limits[0]["reengage_kmh"] == pytest.approx(23.92)
     assert session.times_ns and session.times_ns[-1] == 60_000_000_000
-    # the run's verdicts and figures are those of the run without --live
+    # the run's verdicts and figures are those of the run without --live (the handshake's
+    # frame counts aside: hil.summary_diff.HANDSHAKE_KEYS, on the wall clock by design)
     assert differences(plain_summary, summary) == []
 
     stuck, stuck_summary, stuck_session = _run(tmp_path / "stuck", live=True, viewer="stuck")

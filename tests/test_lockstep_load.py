@@ -27,18 +27,15 @@ pytestmark = [pytest.mark.sealed, pytest.mark.heavy]
 
 GROUP = "239.74.163.7"
 SCENARIO = "reference_cycle"  # 60 s of sim time, several seconds of wall time
-# figures of the IDLE handshake, which is on the wall clock by design (ICD): how many IDLE
-# periods pass before the controller's first command depends on how fast it starts
-HANDSHAKE = ("/bench/frames_rx", "/bench/frames_tx", "/gates/bench_health/figures/frames_rx",
-             "/gates/bench_health/figures/frames_tx", "/gates/bench_health/figures/rx_records",
-             "/gates/bench_health/figures/tx_records",
-             "/gates/e2e_integrity/figures/frames_checked")  # counts the handshake's MCU frames
 
 
 def _differences(a: dict, b: dict) -> list[str]:
     a, b = dict(a), dict(b)
     a["dut"] = b["dut"] = None  # the command line names each run's own pid file
-    return [d for d in differences(a, b) if not d.startswith(HANDSHAKE)]
+    # the frame counts of the IDLE handshake (on the wall clock by design, icd.md: how many
+    # IDLE periods pass before the controller's first command depends on how fast it
+    # starts) are left out by differences (hil.summary_diff.HANDSHAKE_KEYS)
+    return differences(a, b)
 
 
 def _bench(out: Path, pidfile: Path, program: str = "-m hil.controller.main"

@@ -9,6 +9,7 @@ import shutil
 import signal
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from mcaplog_support import differences, frame, hand_made_run, period, run_end, run_info, same
@@ -129,11 +130,24 @@ def test_child_flushes_on_time_without_new_data(tmp_path: Path) -> None:
     records = hand_made_run(10)
     feed(sink, records)
     sink.flush()
-    time.sleep(1.0)  # nothing more is written: only the child's timer can cut the chunk
+    # nothing more is written: only the child's timer (0.3 s) can cut the chunk. Looked at
+    # every 0.2 s up to 60 s, since a loaded machine may start the child late; without the
+    # timer the records never reach the file and the loop ends empty-handed
     snapshot = tmp_path / "snapshot.mcap"
-    shutil.copyfile(path, snapshot)  # the file as a SIGKILL would leave it now
-    stats = recover_file(snapshot, tmp_path / "recovered.mcap")
-    assert not differences(list(read_run(tmp_path / "recovered.mcap").records()), records)
+    deadline = time.monotonic() + 60.0
+    got: list[Any] = []
+    stats = None
+    while time.monotonic() < deadline:
+        time.sleep(0.2)
+        shutil.copyfile(path, snapshot)  # the file as a SIGKILL would leave it now
+        try:
+            stats = recover_file(snapshot, tmp_path / "recovered.mcap")
+        except McapError:  # not even the header written yet
+            continue
+        got = list(read_run(tmp_path / "recovered.mcap").records())
+        if len(got) == len(records):
+            break
+    assert stats is not None and not differences(got, records)
     assert not stats.complete
     sink.finish(run_end(len(records)))
 

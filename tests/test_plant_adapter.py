@@ -75,3 +75,27 @@ def test_a_failing_tick_and_a_bad_argument_come_out_as_the_bench_errors() -> Non
     with pytest.raises(ConfigError, match="n = 11") as wrong:
         stepper.advance(np.zeros(10), 11, 298.15, 0.0, 0.0)
     assert isinstance(wrong.value, HilError)
+
+
+@pytest.mark.heavy
+def test_the_scenario_payload_is_the_plant_mass(tmp_path: Path) -> None:
+    """The bike stands on a 6 % grade, no rider, no current: in the first 10 ms it rolls
+    back at g sin(theta) m / m_eq (rolling and bearing friction start at zero speed, the
+    air at rest); with no cargo m = 120 kg, with plant.md's 60 kg m = 180 kg."""
+    from hil.plant_adapter import build_stepper
+    from hil.scenario import load
+    from plant.params import default_params
+    from plant.vehicle import rotating_mass_kg
+
+    p = default_params()
+    g, sin_theta = p.vehicle.gravity_mps2, math.sin(math.atan(0.06))
+    for payload_kg, mass_kg in ((0.0, 120.0), (60.0, 180.0)):
+        path = tmp_path / f"p{payload_kg:g}.toml"
+        path.write_text("name = 'p'\nduration_s = 1.0\n[route]\nposition_m = [0.0]\n"
+                        "grade = [0.06]\n[rider]\nenabled = false\n"
+                        f"[vehicle]\npayload_kg = {payload_kg}\n")
+        stepper, _ = build_stepper(load(str(path)))
+        rows = stepper.period(np.zeros(10), 293.15, 0.0, 0.0)
+        speed_mps = float(rows[-1][stepper.index["speed_mps"]])
+        expected = -g * sin_theta * mass_kg / (mass_kg + float(rotating_mass_kg(p))) * 0.010
+        assert speed_mps == pytest.approx(expected, rel=2e-3), (payload_kg, speed_mps)

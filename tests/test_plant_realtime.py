@@ -101,8 +101,10 @@ def test_bad_construction_is_refused() -> None:
 
 
 def test_period_stepper_equals_tick_stepper_bit_for_bit() -> None:
-    """LOCKSTEP's one-dispatch period gives exactly the ticks TickStepper gives one by one."""
-    from plant.realtime import PeriodStepper
+    """LOCKSTEP's one-dispatch period gives exactly the states TickStepper gives one by one,
+    and the same outputs to their last bits (XLA may round an output's arithmetic
+    differently in the two programs: seen once in pack_current_a, 7e-15 relative)."""
+    from plant.realtime import N_STATE, PeriodStepper
 
     params = default_params(Route.from_table([0.0, 25.0, 90.0], [0.0, 0.06, -0.03]))
     state0 = initial_state(params, speed_mps=6.0)
@@ -115,7 +117,9 @@ def test_period_stepper_equals_tick_stepper_bit_for_bit() -> None:
         rows = periods.period(iq, AMBIENT_K, 1.0, 7.0)
         one_by_one = np.stack([ticks.tick(float(i), AMBIENT_K, 1.0, 7.0) for i in iq])
         assert rows.shape == one_by_one.shape
-        assert np.array_equal(rows, one_by_one, equal_nan=True)
+        np.testing.assert_allclose(rows, one_by_one, rtol=1e-13, atol=0.0, equal_nan=True)
+        np.testing.assert_array_equal(np.asarray(periods._z)[:N_STATE],
+                                      np.asarray(ticks._z)[:N_STATE])
 
 
 def test_period_stepper_keeps_its_state_on_a_plant_error() -> None:

@@ -121,7 +121,9 @@ def test_energy_audit_closes_with_every_accumulator_named(cycle: OfflineResult) 
     for term in ("human", "battery_terminal"):
         assert table[f"{term}_j"] > 1000.0, term
     for term in OUT_TERMS:
-        assert table[f"{term}_j"] > 1.0, term
+        if term != "brake":  # the reference cycle's rider never brakes (nor walks)
+            assert table[f"{term}_j"] > 1.0, term
+    assert table["brake_j"] == 0.0 and table["walking_j"] == 0.0
     assert table["potential_j"] < 0.0  # the route ends below its start
     assert table["grade_vs_potential_j"] == pytest.approx(0.0, abs=1.0)
     assert set(IN_TERMS + OUT_TERMS + STORED_TERMS) <= {k[:-2] for k in table if k.endswith("_j")}

@@ -115,3 +115,13 @@ def test_log_state_hz_must_divide_the_control_rate(tmp_path: Path) -> None:
     for hz in (30.0, 200.0, 99.0):
         with pytest.raises(ConfigError, match="control rate divided by a whole number"):
             log_state_every(hz, 0.01)
+
+
+def test_the_payload_is_the_cargo_of_plant_md_by_default_and_checked(tmp_path: Path) -> None:
+    assert load(write(tmp_path, GOOD)).payload_kg == 60.0  # plant.md: 180 kg with 60 of cargo
+    assert load(write(tmp_path, GOOD + "[vehicle]\npayload_kg = 0\n")).payload_kg == 0.0
+    for text, words in (("[vehicle]\npayload_kg = 151\n", "must be in 0.0..150.0"),
+                        ("[vehicle]\nmass_kg = 100\n", "unknown key")):
+        with pytest.raises(ScenarioError) as err:
+            load(write(tmp_path, GOOD + text))
+        assert words in str(err.value) and "vehicle." in err.value.key

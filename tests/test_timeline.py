@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from sealed_run import reproduced, run_sealed
 
 from hil.errors import ScenarioError
 from hil.hmi import HmiState
@@ -50,8 +49,57 @@ def test_a_resume_may_aim_at_a_new_speed_that_then_holds() -> None:
     assert events[0].record_detail()["target_speed_kmh"] == 20.0
 
 
+def test_the_rider_states_set_the_plant_inputs() -> None:
+    """walk, ride, backpedal, brake: the plant's rider mode and brake force, per event."""
+    from hil.pacers.base import PlantInputs
+    from hil.timeline import RIDER_MODES
+
+    kinds = [("stop_pedalling", {}), ("walk", {}), ("brake", {"force_n": 150}),
+             ("ride", {}), ("release_brake", {}), ("resume_pedalling", {}), ("backpedal", {}),
+             ("brake", {})]
+    events = tuple(from_table("s", f"event[{i}]", {"kind": k, "at_s": float(i + 1), **f}, 20.0)
+                   for i, (k, f) in enumerate(kinds))
+    tl = Timeline(events, HmiState(), pedalling=True, target_speed_mps=5.0)
+    inputs = PlantInputs(293.15, 0.0, 5.0)
+    seen = []
+    for i in range(len(kinds)):
+        tl.due(float(i + 1), 0.0)
+        tl.drive(inputs)
+        seen.append((inputs.target_speed_mps, inputs.rider_mode, inputs.brake_force_n))
+    walk, ride, back = RIDER_MODES["walk"], RIDER_MODES["ride"], RIDER_MODES["backpedal"]
+    assert seen == [(0.0, ride, 0.0), (0.0, walk, 0.0), (0.0, walk, 150.0), (0.0, ride, 150.0),
+                    (0.0, ride, 0.0), (5.0, ride, 0.0), (0.0, back, 0.0), (0.0, back, 100.0)]
+    assert tl.hmi.brake_lever == 0  # no cut-off switches: the lever's state is not sent
+    assert events[2].label() == "brake (150 N) at 3 s"
+    assert events[2].record_detail()["force_n"] == 150.0
+
+
+def test_with_cut_off_switches_the_brake_lever_is_sent() -> None:
+    pull = from_table("s", "event[0]", {"kind": "brake", "at_s": 1.0}, 10.0,
+                      brake_cutoff_switches=True)
+    let_go = from_table("s", "event[1]", {"kind": "release_brake", "at_s": 2.0}, 10.0,
+                        brake_cutoff_switches=True)
+    tl = Timeline((pull, let_go), HmiState(), pedalling=True)
+    tl.due(1.0, 0.0)
+    assert tl.hmi.brake_lever == 1 and tl.brake_force_n == 100.0
+    assert pull.record_detail()["fields"] == {"brake_lever": 1}
+    tl.due(2.0, 0.0)
+    assert tl.hmi.brake_lever == 0 and tl.brake_force_n == 0.0
+
+
+def test_the_rider_modes_are_the_plants() -> None:
+    from hil.timeline import RIDER_MODES
+    from plant.rider import MODES
+
+    assert RIDER_MODES == MODES
+
+
 @pytest.mark.parametrize(("table", "key", "fragment"), [
-    ("kind = 'brake'\nat_s = 1.0\n", "event[0].kind", "needs rider and brake states"),
+    ("kind = 'brake'\nat_s = 1.0\nforce_n = 0\n", "event[0].force_n", "a force in (0, 1000]"),
+    ("kind = 'brake'\nat_s = 1.0\nforce_n = true\n", "event[0].force_n", "a force in"),
+    ("kind = 'release_brake'\nat_s = 1.0\nforce_n = 50\n", "event[0].force_n",
+     "valid keys: kind, at_s, at_m)"),
+    ("kind = 'walk'\nat_s = 1.0\nspeed = 5\n", "event[0].speed", "takes no field"),
     ("kind = 'jump'\nat_s = 1.0\n", "event[0].kind", "one of stop_pedalling"),
     ("kind = 'stop_pedalling'\n", "event[0]", "exactly one of at_s and at_m"),
     ("kind = 'stop_pedalling'\nat_s = 11.0\n", "event[0].at_s", "before the end of the run"),
@@ -94,15 +142,9 @@ def test_a_run_applies_its_timeline_and_logs_each_event(tmp_path: Path) -> None:
     """Sealed LOCKSTEP, the real bench and controller: each event is a numbered record on
     /bench/timeline at the period it was applied in; the plant's cadence is 0 while the rider
     does not pedal; BENCH_HMI says ECO from the hmi event on; hil check reproduces the run."""
-    argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario",
-            str(FILES / "timeline.toml"), "--controller", "hil-controller", "--interface",
-            "udp_multicast", "--channel", "239.74.163.12", "--time-mode", "lockstep", "--out",
-            str(tmp_path / "o"), "--quiet", "--no-report"]
-    proc = subprocess.run(argv, capture_output=True, text=True, timeout=300,
-                          stdin=subprocess.DEVNULL)
-    mcap = tmp_path / "o" / "timeline.mcap"
-    assert mcap.exists(), proc.stdout + proc.stderr
-    run = read_run(mcap)
+    sealed = run_sealed(FILES / "timeline.toml", tmp_path / "o", channel="239.74.163.12",
+                        timeout_s=300)
+    run = read_run(sealed.mcap)
     events = [(e.kind, e.sim_time_s) for e in run.timeline]
     assert [k for k, _ in events] == ["stop_pedalling", "hmi", "resume_pedalling"]
     assert events[0][1] == pytest.approx(2.0) and events[2][1] == pytest.approx(5.0)
@@ -122,6 +164,5 @@ def test_a_run_applies_its_timeline_and_logs_each_event(tmp_path: Path) -> None:
     assert levels, "no BENCH_HMI frame sent"
     assert {lvl for t, lvl in levels if t < hmi.sim_time_s} == {2}  # TOUR
     assert {lvl for t, lvl in levels if t >= hmi.sim_time_s} == {1}  # ECO
-    check = subprocess.run([sys.executable, "-m", "hil.cli.main", "check", str(mcap)],
-                           capture_output=True, text=True, timeout=300)
-    assert "stored summary reproduced" in check.stdout, check.stdout + check.stderr
+    ok, check_output = reproduced(sealed)
+    assert ok, check_output

@@ -34,6 +34,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "recover": ("hil.cli.recover_cmd", "rewrite a truncated MCAP (killed run) into a valid file"),
     "export": ("hil.cli.export_cmd", "write a run's MCAP as BLF, ASC, MF4 or CSV"),
     "replay": ("hil.cli.replay_cmd", "serve a finished run's MCAP to Foxglove as if live"),
+    "campaign": ("hil.cli.campaign_cmd", "run a campaign file's matrix of runs, one report"),
 }
 
 

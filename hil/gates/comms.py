@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from typing import Any, ClassVar
 
@@ -101,9 +102,11 @@ class CommandTiming(Gate):
     received ``MCU_Command`` frames of the run (sim time >= 0; in LOCKSTEP
     that is the sim time at which the bench got each command). Periods out
     of tolerance that overlap a bench fault are excused and left out of the
-    fraction; whether a period overlaps one is decided once the plant record of the
-    period the command arrived in is in (it carries the bench's timing and the
-    controller's wait for a CPU in that period), so live and offline agree. A gap
+    fraction (a period too short, after a command that came late, is that
+    lateness's other half: excused by a bench fault in it or in the period
+    before); whether a period overlaps one is decided once the plant record of
+    the period the command arrived in is in (it carries the bench's timing and
+    the controller's wait for a CPU in that period), so live and offline agree. A gap
     longer than ``max_gap_s`` is a violation as soon as a
     plant record shows it (the controller need not come back for it to be
     seen; the first gap is measured from the run's start at sim time 0), and
@@ -114,7 +117,10 @@ class CommandTiming(Gate):
     fails live once the out-of-tolerance count exceeds the allowance for the whole scenario
     duration, otherwise at the end. DUT response latency: wall time from the
     bench's ``BENCH_Clock`` to the first command echoing its counter in
-    ``ClockCounterEcho``. NOT_EXERCISED: fewer than two commands.
+    ``ClockCounterEcho``. Commands received after the run's last control period (in
+    REALTIME a controller on its own timer goes on until it reads RunState STOPPED) are
+    not judged: no period record says how the bench was doing then
+    (``commands_after_end`` counts them). NOT_EXERCISED: fewer than two commands.
     """
 
     name = "command_timing"
@@ -146,12 +152,19 @@ class CommandTiming(Gate):
         self.clock_wall_ns: dict[int, int] = {}
         self.clocks_sent = 0
         self.trailing_s: float | None = None
-        self.pending: deque[tuple[int, float, float]] = deque()  # (seq, from_s, to_s)
+        # (seq, from_s, to_s, excused_from_s): a period out of tolerance, and where a bench
+        # fault must start to excuse it
+        self.pending: deque[tuple[int, float, float, float]] = deque()
+        self.previous_from_s: float | None = None  # the start of the period before the last
         # gaps closed by a command stamped later than the newest plant record: judged
         # once the plant records of the gap are in (a bench that fell behind reads a
         # command before it has closed the periods the command's time lies in)
         self.pending_gaps: deque[tuple[float, float]] = deque()
         expected = self.ctx.info.duration_s / self.th["period_s"]
+        # the end of the run's last control period (the bench runs whole periods)
+        control_s = self.icd.control_period_s
+        self.end_s = math.ceil(self.ctx.info.duration_s / control_s - 1e-9) * control_s
+        self.after_end = 0  # commands received after it: not judged
         icd = self.icd
         self.clock_counter = icd.clock_counter_signal or ""
         self.run_state = icd.run_state_signal or ""
@@ -162,6 +175,12 @@ class CommandTiming(Gate):
     def on_frame(self, rec: FrameRecord) -> None:
         t = rec.sim_time_s
         if t < 0.0 or rec.signals is None:
+            return
+        if t > self.end_s + EPS_S:
+            # after the run's last period: the plant no longer runs, and no period record
+            # says how the bench or the machine was doing (in REALTIME a controller on its
+            # own timer goes on commanding until it reads RunState STOPPED)
+            self.after_end += rec.direction == DIRECTION_RX
             return
         if rec.direction == DIRECTION_TX:
             counter = rec.signals.get(self.clock_counter)
@@ -182,6 +201,7 @@ class CommandTiming(Gate):
                 self._gap(rec.seq, 0.0, t, closed=True)
             return
         dt = t - last
+        before, self.previous_from_s = self.previous_from_s, last
         self.periods.append(dt)
         self.exercise(rec.seq, t)
         if dt > self.th["max_gap_s"] + EPS_S:
@@ -192,14 +212,18 @@ class CommandTiming(Gate):
                 self.pending_gaps.append((last, t))
         if abs(dt - self.th["period_s"]) > self.th["tolerance_s"] + EPS_S:
             # judged once the plant record of the period it arrived in is in: that record
-            # says whether the bench (or the machine, for the controller) was unhealthy then
-            self.pending.append((rec.seq, last, t))
+            # says whether the bench (or the machine, for the controller) was unhealthy then;
+            # a short period after a late command is that lateness's other half (a
+            # controller on absolute deadlines sends the next one on time): a bench fault
+            # in the period before excuses it too
+            excused_from = before if dt < self.th["period_s"] and before is not None else last
+            self.pending.append((rec.seq, last, t, excused_from))
 
     def _judge(self, upto_s: float) -> None:
         """Decide the out-of-tolerance periods that ended by ``upto_s`` (a closed period)."""
         while self.pending and self.pending[0][2] <= upto_s + EPS_S:
-            seq, last, t = self.pending.popleft()
-            if self.ctx.bench_fault_in(last, t) is not None:
+            seq, _last, t, excused_from = self.pending.popleft()
+            if self.ctx.bench_fault_in(excused_from, t) is not None:
                 self.excused_periods += 1
                 continue
             if self.ctx.falsified(self.inputs, t) is not None:  # a flood's: fault_tolerance's
@@ -287,4 +311,5 @@ class CommandTiming(Gate):
             "response_latency_us": {"p50": l50, "p99": l99, "max": lmax},
             "responses": len(self.latencies_us),
             "clocks_sent": self.clocks_sent,
+            "commands_after_end": self.after_end,
         }

@@ -43,8 +43,17 @@ import math
 from typing import Any
 
 from hil.gates.results import GateEvent, Verdict
+from hil.gates.rider import RiderTrack
 from hil.icdmap import PERIODIC, IcdMap
-from hil.records import DIRECTION_RX, DIRECTION_TX, FaultRecord, FrameRecord, PeriodRecord, RunInfo
+from hil.records import (
+    DIRECTION_RX,
+    DIRECTION_TX,
+    FaultRecord,
+    FrameRecord,
+    PeriodRecord,
+    RunInfo,
+    TimelineRecord,
+)
 
 SAFE_STATE_TIMEOUT_S = 0.050  # gates.md: safe state after 50 ms without MCU_Command
 FALSIFIED_AFTER_S = 0.5  # faults.md: gates on a falsified input are excused this long after
@@ -64,6 +73,7 @@ class RunContext:
         self._periodic = {m.frame_id: m.name for m in self.icd.messages(PERIODIC)}
         self._command_id = self.icd.command.frame_id
         self.events: list[GateEvent] = []
+        self.rider = RiderTrack(info)  # the rider as scripted (the timeline's records)
         self.last_period: PeriodRecord | None = None
         self.period_start_s = math.nan  # start of the period the latest PeriodRecord covers
         self.speed_kmh = math.nan  # true plant speed at the end of the latest period
@@ -116,6 +126,10 @@ class RunContext:
             return [q for q, sig in self.icd.sensor_signals.items()
                     if sig.split(".", 1)[0] == message]
         return []
+
+    def on_timeline(self, rec: TimelineRecord) -> None:
+        """A timeline event as applied: the rider's state, before the gates see it."""
+        self.rider.on_timeline(rec)
 
     def falsified(self, inputs: tuple[str, ...], t_s: float) -> str | None:
         """The label of an injection falsifying one of ``inputs`` at ``t_s``, or None."""

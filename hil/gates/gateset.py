@@ -140,6 +140,7 @@ class GateSet:
             for on_fault in self._faults:
                 on_fault(rec)
         elif isinstance(rec, TimelineRecord):
+            self.ctx.on_timeline(rec)
             for on_timeline in self._timeline:
                 on_timeline(rec)
         else:

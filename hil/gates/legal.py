@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from hil.gates.base import Gate
-from hil.gates.rider import EPS_S, NO_LOAD_NM, NoLoad, RiderTrack, driving_torque_nm
+from hil.gates.rider import EPS_S, NO_LOAD_NM, NoLoad, driving_torque_nm
 from hil.records import PeriodRecord, RunEnd, TimelineRecord
 
 if TYPE_CHECKING:
@@ -47,7 +47,7 @@ class RunOn(Gate):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.rider = RiderTrack(self.ctx.info)
+        self.rider = self.ctx.rider
         switches = self.ctx.info.brake_cutoff_switches
         self.limit_m = self.th["run_on_switches_m" if switches else "run_on_max_m"]
         self.stops: list[dict[str, Any]] = []
@@ -55,8 +55,7 @@ class RunOn(Gate):
         self._speed_kmh = 0.0
 
     def on_timeline(self, rec: TimelineRecord) -> None:
-        stopping = rec.kind == "stop_pedalling" and self.rider.pedalling
-        self.rider.on_timeline(rec)
+        stopping = rec.kind == "stop_pedalling" and self.rider.was_pedalling
         if rec.kind == "resume_pedalling":
             for row, watch in self._open:
                 if row["verdict"] is None:
@@ -142,11 +141,10 @@ class PedalOnlyAssist(Gate):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.rider = RiderTrack(self.ctx.info)
+        self.rider = self.ctx.rider
         self._run_on: NoLoad | None = None
         self._stretch_from_s: float | None = None  # unlawful assist since
         self._failed_stretch = False
-        self._last_s = 0.0
         self.unlawful_s = 0.0
         self.longest_s = 0.0  # the longest stretch of unlawful assist
         self.peak_nm = 0.0
@@ -155,16 +153,13 @@ class PedalOnlyAssist(Gate):
         self.not_pedalling_s = 0.0
 
     def on_timeline(self, rec: TimelineRecord) -> None:
-        stopping = rec.kind == "stop_pedalling" and self.rider.pedalling
-        self.rider.on_timeline(rec)
-        if stopping:
+        if rec.kind == "stop_pedalling" and self.rider.was_pedalling:
             self._run_on = NoLoad(rec.sim_time_s, rec.position_m, level_nm=self.th["no_load_nm"])
         elif rec.kind == "resume_pedalling":
             self._run_on = None
 
     def on_period(self, rec: PeriodRecord) -> None:
-        dt = rec.sim_time_s - self._last_s
-        self._last_s = rec.sim_time_s
+        dt = rec.sim_time_s - self.ctx.period_start_s
         if rec.sim_time_s <= 0.0:
             return
         in_run_on = self._run_on is not None and not self._run_on.feed(rec)
@@ -222,25 +217,21 @@ class Activation(Gate):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.rider = RiderTrack(self.ctx.info)
+        self.rider = self.ctx.rider
         self._off_since_s: float | None = None if self.rider.assist_on else 0.0
-        self._last_s = 0.0
         self.disabled_s = 0.0
         self.assist_disabled_s = 0.0
         self.peak_nm = 0.0
         self.peak_s: float | None = None
 
     def on_timeline(self, rec: TimelineRecord) -> None:
-        was_on = self.rider.assist_on
-        self.rider.on_timeline(rec)
-        if was_on and not self.rider.assist_on:
+        if self.rider.was_assist_on and not self.rider.assist_on:
             self._off_since_s = rec.sim_time_s
         elif self.rider.assist_on:
             self._off_since_s = None
 
     def on_period(self, rec: PeriodRecord) -> None:
-        dt = rec.sim_time_s - self._last_s
-        self._last_s = rec.sim_time_s
+        dt = rec.sim_time_s - self.ctx.period_start_s
         off = self._off_since_s
         if off is None or rec.sim_time_s <= 0.0:
             return

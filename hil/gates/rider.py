@@ -36,7 +36,11 @@ LEVEL_OFF = "OFF"
 
 
 class RiderTrack:
-    """The rider's scripted state: HMI fields, pedalling, walking, braking."""
+    """The rider's scripted state: HMI fields, pedalling, walking, braking.
+
+    One per run, in :class:`~hil.gates.context.RunContext` (``ctx.rider``), updated from
+    each timeline record before the gates see it; ``was_*`` say the state before the
+    latest record (what a gate compares to find a change)."""
 
     def __init__(self, info: RunInfo) -> None:
         hmi: dict[str, Any] = {"assist_level": "TOUR", "system_enable": 1, "walk_assist": 0,
@@ -44,15 +48,28 @@ class RiderTrack:
         hmi.update(info.hmi or {})
         self.hmi = hmi
         self.pedalling = info.pedalling
+        self.mode = "ride"  # ride, backpedal or walk (hil.timeline.RIDER_MODES)
+        self.braking = False  # the brake lever pulled (a force at the wheel)
         self.changed_s = 0.0  # when the HMI state last changed
+        self.was_pedalling = self.pedalling
+        self.was_assist_on = self.assist_on
+        self.was_walk_held = self.walk_held
+        self.was_lever = self.lever
 
     def on_timeline(self, rec: TimelineRecord) -> None:
-        if rec.kind == "stop_pedalling":
+        self.was_pedalling, self.was_assist_on = self.pedalling, self.assist_on
+        self.was_walk_held, self.was_lever = self.walk_held, self.lever
+        if rec.kind in ("stop_pedalling", "backpedal", "walk"):
             self.pedalling = False
-        elif rec.kind == "resume_pedalling":
-            self.pedalling = True
-        elif rec.kind == "hmi":
-            self.hmi.update(rec.detail.get("fields", {}))
+            self.mode = "ride" if rec.kind == "stop_pedalling" else rec.kind
+        elif rec.kind in ("resume_pedalling", "ride"):
+            self.pedalling = rec.kind == "resume_pedalling"
+            self.mode = "ride"
+        elif rec.kind in ("brake", "release_brake"):
+            self.braking = rec.kind == "brake"
+        fields = rec.detail.get("fields", {})
+        if fields:
+            self.hmi.update(fields)
             self.changed_s = rec.sim_time_s
 
     @property
@@ -63,6 +80,11 @@ class RiderTrack:
     @property
     def walk_held(self) -> bool:
         return bool(self.hmi["walk_assist"])
+
+    @property
+    def lever(self) -> bool:
+        """BENCH_HMI.BrakeLever says the brake is pulled (a cut-off switch)."""
+        return bool(self.hmi["brake_lever"])
 
 
 def generating(rec: PeriodRecord) -> bool:
@@ -124,3 +146,23 @@ class NoLoad:
             loaded = self.last_loaded_m if self.last_loaded_m is not None else self.from_m
             return loaded - self.from_m
         return position_m - self.from_m
+
+
+@dataclass(slots=True)
+class Reaction:
+    """The no-load level owed within ``limit_s`` of a rider's action (a brake lever pulled,
+    walk assist released): :meth:`feed` says ``"PASS"`` once it was reached in time,
+    ``"LATE"`` once it was reached late or the limit passed with torque on (fed on after
+    that, it measures the reaction still), None while undecided."""
+
+    watch: NoLoad
+    limit_s: float
+    reaction_s: float | None = None  # once the level was reached: from the action to it
+
+    def feed(self, rec: PeriodRecord) -> str | None:
+        late = rec.sim_time_s - self.watch.from_s > self.limit_s + EPS_S
+        if self.watch.feed(rec):
+            assert self.watch.reached_s is not None
+            self.reaction_s = self.watch.reached_s - self.watch.from_s
+            return "LATE" if self.reaction_s > self.limit_s + EPS_S else "PASS"
+        return "LATE" if late and not self.watch.below else None

@@ -49,6 +49,7 @@ DEFAULT_FLUSH_INTERVAL_S = 0.5  # well inside bench.md's "at most the last secon
 _MAX_LOG_NS = 2**64 - 1  # MCAP timestamps are uint64
 _MESSAGE_OVERHEAD_BYTES = 31  # a message record's opcode, length and fixed fields
 
+
 class LiveTap(Protocol):
     """Where the writer mirrors its channels and messages (``hil.live.server.LiveServer``)."""
 
@@ -133,17 +134,16 @@ class RunLogWriter:
                 self._mcap.add_attachment(create_time=unix_ns, log_time=0, name=name,
                                           media_type=media_type, data=data)
             self._state = "started"
-            self._add(self._channels[layout.TOPIC_RUN_INFO], 0.0, 0, info.to_json())
+            self._write_record("start", layout.TOPIC_RUN_INFO, 0, 0.0, info.to_json())
             self.flush()
         except OSError as exc:
             raise McapError(f"writing {self.path} failed: {exc}") from exc
 
     def finish(self, end: RunEnd, summary: dict[str, Any] | None = None) -> None:
         """Write the run end (and the summary), the index and the footer; close the file."""
-        self._require("started", "finish")
-        self._add(self._channels[layout.TOPIC_RUN_END], end.sim_time_s, end.seq, end.to_json())
+        self._write_record("finish", layout.TOPIC_RUN_END, end.seq, end.sim_time_s, end.to_json())
         if summary is not None:
-            self._add(self._channels[layout.TOPIC_SUMMARY], end.sim_time_s, end.seq, summary)
+            self._write_record("finish", layout.TOPIC_SUMMARY, end.seq, end.sim_time_s, summary)
         self._close()
 
     def finish_incomplete(self, reason: str) -> None:
@@ -223,50 +223,45 @@ class RunLogWriter:
             self._add_bytes(self._channels[layout.TOPIC_LIMITS], log_ns, rec.seq,
                             layout.dumps({"seq": rec.seq, "sim_time_s": rec.sim_time_s,
                                           **self._limits}), now_ns)
-        if self._live is not None:
-            self._tap("broadcast_time", log_ns)
+        self._tap("broadcast_time", log_ns)
         self._cut_if_due()
 
     def write_gate_status(self, seq: int, sim_time_s: float, statuses: dict[str, str],
                           publish_ns: int | None = None) -> None:
-        self._require("started", "write_gate_status")
-        self._add(self._channels[layout.TOPIC_GATE_STATUS], sim_time_s, seq,
-                  {"seq": seq, "sim_time_s": sim_time_s, "statuses": statuses}, publish_ns)
+        self._write_record("write_gate_status", layout.TOPIC_GATE_STATUS, seq, sim_time_s,
+                           {"seq": seq, "sim_time_s": sim_time_s, "statuses": statuses},
+                           publish_ns)
 
     def write_gate_event(self, seq: int, sim_time_s: float, gate: str, verdict: str,
                          detail: dict[str, Any], publish_ns: int | None = None) -> None:
-        self._require("started", "write_gate_event")
-        self._add(self._channels[layout.TOPIC_GATE_EVENTS], sim_time_s, seq,
-                  {"seq": seq, "sim_time_s": sim_time_s, "gate": gate, "verdict": verdict,
-                   "detail": detail}, publish_ns)
+        self._write_record("write_gate_event", layout.TOPIC_GATE_EVENTS, seq, sim_time_s,
+                           {"seq": seq, "sim_time_s": sim_time_s, "gate": gate,
+                            "verdict": verdict, "detail": detail}, publish_ns)
 
     def write_fault_event(self, seq: int, sim_time_s: float, event: str,
                           injection: dict[str, Any], publish_ns: int | None = None) -> None:
         """The start or end of a fault injection on ``/bench/faults`` (a numbered record:
         :class:`~hil.records.FaultRecord`)."""
-        self._require("started", "write_fault_event")
-        self._add(self._channels[layout.TOPIC_FAULTS], sim_time_s, seq,
-                  {"seq": seq, "sim_time_s": sim_time_s, "event": event,
-                   "injection": injection}, publish_ns)
+        self._write_record("write_fault_event", layout.TOPIC_FAULTS, seq, sim_time_s,
+                           {"seq": seq, "sim_time_s": sim_time_s, "event": event,
+                            "injection": injection}, publish_ns)
 
     def write_timeline_event(self, rec: TimelineRecord, publish_ns: int | None = None) -> None:
         """An event of the rider's timeline on ``/bench/timeline`` (a numbered record:
         :class:`~hil.records.TimelineRecord`)."""
-        self._require("started", "write_timeline_event")
-        self._add(self._channels[layout.TOPIC_TIMELINE], rec.sim_time_s, rec.seq,
-                  rec.to_json(), publish_ns)
+        self._write_record("write_timeline_event", layout.TOPIC_TIMELINE, rec.seq,
+                           rec.sim_time_s, rec.to_json(), publish_ns)
 
     def write_log(self, sim_time_s: float, level: int, name: str, message: str,
                   publish_ns: int | None = None) -> None:
         """A log line in ``foxglove.Log`` shape (timestamp = sim time); ``python_level``
         keeps the :mod:`logging` level."""
-        self._require("started", "write_log")
+        self._require("started", "write_log")  # before the log time can move on
         t_ns = self._log_time_ns(sim_time_s)
-        self._add(self._channels[layout.TOPIC_LOG], sim_time_s, 0,
-                  {"timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
-                   "level": layout.foxglove_level(level), "message": message, "name": name,
-                   "file": "", "line": 0, "sim_time_s": sim_time_s, "python_level": level},
-                  publish_ns)
+        line = {"timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+                "level": layout.foxglove_level(level), "message": message, "name": name,
+                "file": "", "line": 0, "sim_time_s": sim_time_s, "python_level": level}
+        self._write_record("write_log", layout.TOPIC_LOG, 0, sim_time_s, line, publish_ns)
 
     # --- flushing -------------------------------------------------------------------------
 
@@ -308,14 +303,14 @@ class RunLogWriter:
         schema_id, schema_encoding, schema_data = self._schemas[schema_name]
         channel = self._mcap.register_channel(topic, message_encoding, schema_id, metadata)
         self._channels[topic] = channel
-        if self._live is not None:
-            self._tap("add_channel", channel, topic, message_encoding, schema_name=schema_name,
-                      schema_encoding=schema_encoding, schema_data=schema_data,
-                      metadata=metadata)
+        self._tap("add_channel", channel, topic, message_encoding, schema_name=schema_name,
+                  schema_encoding=schema_encoding, schema_data=schema_data, metadata=metadata)
         return channel
 
     def _tap(self, method: str, *args: Any, **kwargs: Any) -> None:
-        """Call the live tap; if it fails, say so once and write the file without it."""
+        """Call the live tap, if any; if it fails, say so once and write the file without it."""
+        if self._live is None:
+            return
         try:
             getattr(self._live, method)(*args, **kwargs)
         except Exception as exc:  # the file must not depend on the viewer
@@ -361,11 +356,13 @@ class RunLogWriter:
             raise McapError(f"record seq {seq} at t={sim_time_s} s cannot be written as JSON: "
                             f"{exc}") from exc
 
-    def _add(self, channel: int, sim_time_s: float, seq: int, obj: Any,
-             publish_ns: int | None = None) -> None:
-        """Encode and add one single-message record, then cut the chunk if it is due."""
+    def _write_record(self, what: str, topic: str, seq: int, sim_time_s: float,
+                      obj: dict[str, Any], publish_ns: int | None = None) -> None:
+        """One single-message JSON record on ``topic`` for the method ``what`` (a started
+        writer only): encode it, add it, then cut the chunk if it is due."""
+        self._require("started", what)
         payload = self._encode(obj, seq, sim_time_s)
-        self._add_bytes(channel, self._log_time_ns(sim_time_s), seq, payload,
+        self._add_bytes(self._channels[topic], self._log_time_ns(sim_time_s), seq, payload,
                         self._clock_ns() if publish_ns is None else publish_ns)
         self._cut_if_due()
 
@@ -384,8 +381,7 @@ class RunLogWriter:
         except OSError as exc:
             raise McapError(f"writing {self.path} failed: {exc}") from exc
         self.messages_written += 1
-        if self._live is not None:
-            self._tap("publish", channel, log_ns, payload)
+        self._tap("publish", channel, log_ns, payload)
         self._chunk_bytes += len(payload) + _MESSAGE_OVERHEAD_BYTES
         if self._flush_due_ns is None:
             self._flush_due_ns = self._clock_ns() + self._flush_interval_ns

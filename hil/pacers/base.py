@@ -19,7 +19,8 @@ class TickStepper(Protocol):
     index: dict[str, int]
 
     def tick(self, iq_request_a: float, ambient_temp_k: float, wind_mps: float,
-             target_speed_mps: float) -> np.ndarray: ...
+             target_speed_mps: float, *, rider_mode: float = 0.0,
+             brake_force_n: float = 0.0) -> np.ndarray: ...
 
 
 class PeriodStepper(Protocol):
@@ -31,14 +32,16 @@ class PeriodStepper(Protocol):
     index: dict[str, int]
 
     def period(self, iq_request_a: np.ndarray, ambient_temp_k: float, wind_mps: float,
-               target_speed_mps: float) -> np.ndarray: ...
+               target_speed_mps: float, *, rider_mode: float = 0.0,
+               brake_force_n: float = 0.0) -> np.ndarray: ...
 
 
 class SpanStepper(PeriodStepper, Protocol):
     """A period stepper that can also step fewer ticks (``plant.realtime.PeriodStepper``)."""
 
     def advance(self, iq_request_a: np.ndarray, n: int, ambient_temp_k: float, wind_mps: float,
-                target_speed_mps: float, *, commit: bool = True) -> np.ndarray: ...
+                target_speed_mps: float, *, rider_mode: float = 0.0,
+                brake_force_n: float = 0.0, commit: bool = True) -> np.ndarray: ...
     def commit(self) -> None: ...
 
 
@@ -47,13 +50,16 @@ Stepper = TickStepper | PeriodStepper | SpanStepper
 
 @dataclass
 class PlantInputs:
-    """The plant inputs besides the current reference: the scenario's, and the rider's
-    target speed as the timeline's events change it (0 while the rider does not pedal;
-    the executive sets it at a period's start, the pacers read it at each step)."""
+    """The plant inputs besides the current reference: the scenario's, and the rider's as
+    the timeline's events change them (:meth:`hil.timeline.Timeline.drive`, at a period's
+    start; the pacers read them at each step): the target speed (0 while the rider does
+    not pedal), the rider's mode (plant.rider's) and the brake lever's force."""
 
     ambient_temp_k: float
     wind_mps: float
     target_speed_mps: float
+    rider_mode: float = 0.0
+    brake_force_n: float = 0.0
 
 
 class RunLoop(Protocol):

@@ -87,7 +87,9 @@ class LockstepPacer:
                 iq[j], safe = loop.reference()
             try:
                 rows = self.stepper.period(iq, inputs.ambient_temp_k, inputs.wind_mps,
-                                           inputs.target_speed_mps)
+                                           inputs.target_speed_mps,
+                                           rider_mode=inputs.rider_mode,
+                                           brake_force_n=inputs.brake_force_n)
             except PlantError as exc:
                 loop.sim_ms = start_ms
                 loop.plant_failed(exc)

@@ -11,7 +11,11 @@ Per control period the pacer:
    left as its timeout: no busy loop, nothing else on the CPU);
 2. on each ``MCU_Command``: catches the plant up to the tick in which the
    command arrived (the kernel's receive timestamp where the bus gives one)
-   in one dispatch, then applies the command from that tick on;
+   in one dispatch, then applies the command from that tick on; a command that
+   arrived in a period whose predecessor's record is not closed yet (a bench
+   that has fallen behind reads the next period's command early) is kept and
+   applied when the plant reaches its tick, so a period's record holds that
+   period's ticks and no others;
 3. one tick before the period's frames are due: steps the ticks that have
    ended (a command arriving now can only touch the last one);
 4. ``PREPARE_NS`` before the due time: steps the last tick as if no command
@@ -41,6 +45,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 from functools import partial
 
@@ -79,6 +84,11 @@ class RealtimePacer:
         self._spec_rows: np.ndarray | None = None  # the last tick, stepped ahead uncommitted
         self._spec_safe = False
         self.prepare_ns = PREPARE_NS
+        # the plant may be stepped up to this tick: the end of the period whose record is
+        # the next to close (a period's rows are a ring of period_ticks, see catch_up)
+        self.limit = period_ticks
+        # commands that arrived after ``limit``: (arrival tick, apply), in arrival order
+        self._deferred: deque[tuple[int, Callable[[], None]]] = deque()
 
     # ------------------------------------------------------------- time maps
     def tick_at(self, wall_ns: int) -> int:
@@ -93,7 +103,7 @@ class RealtimePacer:
         """Step the plant through tick ``upto - 1`` (within the current period)."""
         loop = self.loop
         first = self.done
-        end = min(upto, (first // self.period_ticks + 1) * self.period_ticks)
+        end = min(upto, self.limit, (first // self.period_ticks + 1) * self.period_ticks)
         n = end - first
         if n <= 0 or self._failed:
             return
@@ -110,12 +120,14 @@ class RealtimePacer:
             first, base, n = first + 1, base + 1, n - 1
         iq = self._iq
         for j in range(n):
+            self._apply_kept(first + j)
             loop.sim_ms = self.sim_ms_of(first + j)
             iq[j], self._safe = loop.reference()
         inputs = self.inputs
         try:
             rows = self.stepper.advance(iq, n, inputs.ambient_temp_k, inputs.wind_mps,
-                                        inputs.target_speed_mps)
+                                        inputs.target_speed_mps, rider_mode=inputs.rider_mode,
+                                        brake_force_n=inputs.brake_force_n)
         except PlantError as exc:
             loop.sim_ms = self.sim_ms_of(first)
             self._failed = True
@@ -131,15 +143,31 @@ class RealtimePacer:
         self._tick_late.extend(now - (self.t0_ns + (k + 1) * self.tick_ns)
                                for k in range(first, end))
 
-    def before_command(self, arrival_tick: int) -> None:
-        """A command arrived in ``arrival_tick``: the ticks before it run on the old one."""
+    def _apply_kept(self, tick: int) -> None:
+        """Apply the kept commands that arrived by ``tick`` (they take effect from it)."""
+        deferred = self._deferred
+        while deferred and deferred[0][0] <= tick:
+            deferred.popleft()[1]()
+
+    def on_command(self, arrival_tick: int, apply: Callable[[], None]) -> None:
+        """A command arrived in ``arrival_tick``: the ticks before it run on the old one,
+        then ``apply`` makes it the reference.
+
+        A command that arrived after ``limit`` (in a period after the one whose
+        record is the next to close) is kept and applied when the plant gets there.
+        """
         if arrival_tick < 0:
-            return  # it arrived before the run started (a pre-run frame)
+            apply()  # it arrived before the run started (a pre-run frame)
+            return
+        if arrival_tick > self.limit or self._deferred:
+            self._deferred.append((arrival_tick, apply))
+            return
         if arrival_tick < self.done:
             self._commands_late += 1  # read too late for its own tick: applied from the next
         if self._spec_rows is not None and arrival_tick <= self.done:
             self._spec_rows = None  # the speculative last tick ran on the old command
         self.catch_up(arrival_tick)
+        apply()
 
     # ------------------------------------------------------------- waiting
     def _wait_until(self, due_ns: int, spin: bool) -> None:
@@ -193,6 +221,7 @@ class RealtimePacer:
                 loop.send_prepared(prepared, on_sent=partial(self._sent, frame_late, due))
             if p > 0:
                 self._close_period(due)
+            self.limit = start_tick + ticks  # the next record to close is this period's
             if prepared is not None:
                 loop.release_frames()
             self._frame_late = frame_late
@@ -206,6 +235,7 @@ class RealtimePacer:
         if self._failed or self.done != tick:
             return
         loop = self.loop
+        self._apply_kept(tick)
         loop.sim_ms = self.sim_ms_of(tick)
         iq, safe = loop.reference()
         self._iq[0] = iq
@@ -213,7 +243,7 @@ class RealtimePacer:
         try:
             self._spec_rows = self.stepper.advance(
                 self._iq, 1, inputs.ambient_temp_k, inputs.wind_mps, inputs.target_speed_mps,
-                commit=False)
+                rider_mode=inputs.rider_mode, brake_force_n=inputs.brake_force_n, commit=False)
         except PlantError:
             self._spec_rows = None  # stepped again for real, where the error is handled
             return

@@ -37,10 +37,14 @@ REQUIREMENTS: dict[str, str] = {
                    "no-load until the rider acknowledges it, even once the cause is gone.",
     "run_on": "Each time the rider stops pedalling with assist on, the motor is at no-load "
               "within the run-on distance (EN 15194 4.2.13.1 b, c).",
+    "brake_cutoff": "With brake cut-off switches, each pull of a brake lever takes the motor "
+                    "to no-load within the response time (EN 15194 4.2.13.1 c).",
     "pedal_only_assist": "No motor torque above no-load while the rider does not pedal "
                          "forward, outside a run-on and walk assist (EN 15194 4.2.13.1 a).",
     "activation": "No motor torque above no-load while the system is switched off or at "
                   "assist level OFF (EN 15194 4.2.13.1 f).",
+    "walk_assist": "Walk assist drives the bike no faster than the walk limit and stops "
+                   "when released (EN 15194 4.2.12: 6 km/h).",
     "cutoff_tolerance": "On a ramp through the market's cutoff, the motor is at no-load by "
                         "the tolerance speed (EN 15194 4.2.11: 27.5 km/h in the EU).",
     "assist_ratio": "In Japan, the motor's energy at the wheel over the rider's at the crank "
@@ -165,6 +169,11 @@ _KEYS: dict[str, Callable[[Mapping[str, Any], Mapping[str, Any]], KeyLine | None
         "latched faults released early", _num(f, "failed_injections"), "<=", 0.0),
     "run_on": lambda f, th: _line("worst run-on", _num(f, "worst_run_on_m"), "<=",
                                   _num(f, "limit_m"), "m"),
+    "brake_cutoff": lambda f, th: _line("slowest brake cut-off", _num(f, "worst_reaction_s"),
+                                        "<=", _num(th, "response_s"), "ms", 1e3),
+    "walk_assist": lambda f, th: _line("fastest speed under walk assist",
+                                       _num(f, "peak_driven_kmh"), "<=",
+                                       _num(f, "limit_kmh"), "km/h"),
     "pedal_only_assist": lambda f, th: _line(
         "longest assist without pedalling", _num(f, "longest_unlawful_s"), "<=",
         _num(th, "grace_s"), "ms", 1e3),

@@ -1,6 +1,9 @@
 """The "Legal" section of ``report.html``: one row per clause the run checked (legal.md),
-and a plot per stop of pedalling (speed and motor torque against the distance from the
-stop, the run-on limit marked).
+and the plots of :mod:`hil.report.legalplots`: one per stop of pedalling (speed and motor
+torque against the distance from the stop, the run-on limit marked), one per span the
+rider held walk assist (speed against time, the walk limit and limit + margin marked) and,
+in a JP run, the assist ratio per speed bin against the ceiling. A gate absent or not
+exercised gets no plot.
 
 The rows are the legal gates' own summary entries: the clause, the requirement in
 words, the market profile's threshold, the key figure against it, the verdict. A gate
@@ -15,25 +18,31 @@ from collections.abc import Mapping, Sequence
 from html import escape
 from typing import Any
 
-import numpy as np
-
 from hil.report.keyfigures import key_line, requirement
+from hil.report.legalplots import (
+    holds,
+    ratio_plot_data,
+    ratio_svg,
+    stop_svg,
+    walk_plot_data,
+    walk_svg,
+)
 from hil.report.series import PlantSeries
-from hil.report.svg import figure_to_inline_svg, new_figure
 from hil.report.values import DASH
 
 # gate -> (clause, the threshold keys shown, their unit)
 CLAUSES: dict[str, tuple[str, tuple[str, ...], str]] = {
     "cutoff_tolerance": ("EN 15194 4.2.11; US, JP rules", ("tolerance_kmh",), "km/h"),
     "run_on": ("EN 15194 4.2.13.1 b, c", ("limit_m",), "m"),
+    "brake_cutoff": ("EN 15194 4.2.13.1 c (brake cut-off switches)", ("response_s",), "s"),
     "pedal_only_assist": ("EN 15194 4.2.13.1 a; Reg. 168/2013", ("grace_s",), "s"),
     "activation": ("EN 15194 4.2.13.1 f", ("response_s",), "s"),
+    "walk_assist": ("EN 15194 4.2.12", ("max_kmh",), "km/h"),
     "assist_ratio": ("JP Road Traffic Act reg. art. 1-3", ("margin",), "over the ceiling"),
     "fault_latch": ("EN 15194 4.2.1", ("response_s",), "s"),
 }
 MAX_STOP_PLOTS = 6
-BEFORE_S = 0.5  # drawn before each stop
-AFTER_M = 6.0  # drawn up to this far past the stop (or the run-on, if longer)
+MAX_HOLD_PLOTS = 6
 
 
 def _threshold(gate: str, entry: Mapping[str, Any]) -> str:
@@ -54,49 +63,92 @@ def _rows(gates: Mapping[str, Any]) -> list[str]:
         line = key_line(gate, entry)
         figure = ("not exercised by this scenario" if verdict == "NOT_EXERCISED" else
                   line.text() if line is not None else DASH)
-        cells = (escape(clause), escape(requirement(gate)), escape(_threshold(gate, entry)),
+        cells = (escape(clause), escape(requirement(gate) or DASH), escape(_threshold(gate, entry)),
                  escape(figure), f'<span class="v {escape(verdict)}">{escape(verdict)}</span>')
         out.append(f'<tr data-clause="{escape(gate)}">'
                    + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
     return out
 
 
-def _distance_m(plant: PlantSeries, t0_s: float) -> np.ndarray:
-    """Distance from the plant's position at ``t0_s`` (the period record at or before it)."""
-    pos = plant.position_m
-    i = int(np.searchsorted(plant.time_s, t0_s, side="right")) - 1
-    return np.asarray(pos - pos[max(i, 0)], dtype=np.float64)
+def _stop_figures(run_on: Mapping[str, Any], plant: PlantSeries) -> list[str]:
+    stops: Sequence[Mapping[str, Any]] = (run_on.get("figures") or {}).get("stops") or []
+    if not stops:
+        return []
+    out = []
+    limit = float((run_on.get("figures") or {}).get("limit_m") or 2.0)
+    no_load = float((run_on.get("thresholds") or {}).get("no_load_nm") or 0.5)
+    for i, stop in enumerate(stops[:MAX_STOP_PLOTS]):
+        svg = stop_svg(plant, stop, limit, no_load, str(i))
+        if svg is None:
+            continue
+        speed = stop.get("speed_kmh")
+        title = (f"Stop of pedalling at {float(stop['stop_s']):.1f} s"
+                 + (f", {float(speed):.1f} km/h" if speed is not None else "")
+                 + f" - {stop.get('verdict') or 'PENDING'}")
+        out.append(f'<figure id="stop-{i}"><h3>{escape(title)}</h3>{svg}<figcaption>The '
+                   "plant's motor torque (blue) and speed (grey) against the distance "
+                   "travelled since the rider stopped pedalling; the torque must be in "
+                   "the green no-load band before the red run-on limit.</figcaption>"
+                   "</figure>")
+    if len(stops) > MAX_STOP_PLOTS:
+        out.append(f"<p>{len(stops) - MAX_STOP_PLOTS} more stops are in the summary's "
+                   "<code>run_on</code> figures.</p>")
+    return out
 
 
-def stop_svg(plant: PlantSeries, stop: Mapping[str, Any], limit_m: float, no_load_nm: float,
-             key: str) -> str | None:
-    """Speed and motor torque against the distance from one stop of pedalling."""
-    t0 = float(stop["stop_s"])
-    run_on = stop.get("run_on_m")
-    reach = max(AFTER_M, float(run_on) + 1.0 if run_on is not None else AFTER_M)
-    d = _distance_m(plant, t0)
-    keep = (plant.time_s >= t0 - BEFORE_S) & (d <= reach)
-    if int(keep.sum()) < 2:
-        return None
-    fig = new_figure(10.0, 2.6)
-    ax = fig.subplots()
-    ax.plot(d[keep], plant.motor_torque_nm[keep], color="#1f4e79", linewidth=1.0,
-            label="motor torque (plant)")
-    ax.axhspan(-no_load_nm, no_load_nm, color="#b7e1b0", alpha=0.5, linewidth=0,
-               label=f"no-load (|torque| < {no_load_nm:g} Nm)")
-    ax.axvline(limit_m, color="#c00000", linewidth=1.2, label=f"run-on limit {limit_m:g} m")
-    if run_on is not None:
-        ax.axvline(float(run_on), color="#2e7d32", linestyle="--", linewidth=1.0,
-                   label=f"no-load reached {float(run_on):.2f} m")
-    ax.set_xlabel("distance from the stop of pedalling [m]")
-    ax.set_ylabel("motor torque [Nm]")
-    ax.grid(True, linewidth=0.3)
-    speed = ax.twinx()
-    speed.plot(d[keep], plant.speed_kmh[keep], color="#7f7f7f", linewidth=0.9,
-               label="speed")
-    speed.set_ylabel("speed [km/h]")
-    ax.legend(loc="upper right", fontsize=7, ncols=2)
-    return figure_to_inline_svg(fig, f"stop-{key}")
+def _float(values: Mapping[str, Any], key: str, default: float) -> float:
+    v = values.get(key)
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else default
+
+
+def _exercised(entry: Mapping[str, Any]) -> bool:
+    """The gate is in the summary and was exercised (PASS, FAIL or INCONCLUSIVE)."""
+    return bool(entry) and entry.get("verdict") != "NOT_EXERCISED"
+
+
+def _ratio_figure(entry: Mapping[str, Any]) -> list[str]:
+    th = entry.get("thresholds") or {}
+    margin = _float(th, "margin", 0.05)
+    data = ratio_plot_data(entry.get("figures") or {}, margin)
+    if data is None:
+        return []
+    window = _float(th, "window_s", 0.5)
+    title = f"Assist ratio against the JP ceiling - {entry.get('verdict') or 'PENDING'}"
+    return [f'<figure id="assist-ratio"><h3>{escape(title)}</h3>'
+            f"{ratio_svg(data, 'assist-ratio')}<figcaption>The largest assist ratio (the "
+            f"motor's energy at the wheel over the rider's at the crank, per {window:g} s "
+            "window) in each 1 km/h bin of the window's mean speed (blue), against the "
+            "ceiling of legal.md (red) and the ceiling + margin the gate allows (dashed). "
+            "A bar spans its bin; the gate judges each window at its own mean speed (the "
+            "worst one is marked x).</figcaption></figure>"]
+
+
+def _walk_figures(entry: Mapping[str, Any], plant: PlantSeries) -> list[str]:
+    th = entry.get("thresholds") or {}
+    max_kmh = _float(th, "max_kmh", 6.0)
+    margin_kmh = _float(th, "margin_kmh", 0.2)
+    spans = holds(entry.get("figures") or {})
+    out = []
+    for i, hold in enumerate(spans[:MAX_HOLD_PLOTS]):
+        data = walk_plot_data(plant, hold, max_kmh, margin_kmh)
+        if data is None:
+            continue
+        peak = hold.get("peak_driven_kmh")
+        title = (f"Walk assist held {data.held_from_s:.1f}-{data.held_to_s:.1f} s"
+                 + (f", peak speed under drive {float(peak):.2f} km/h"
+                    if isinstance(peak, int | float) else "")
+                 + (f" - {hold['verdict']}" if hold.get("verdict") else ""))
+        out.append(f'<figure id="walk-{i}"><h3>{escape(title)}</h3>'
+                   f"{walk_svg(data, f'walk-{i}')}<figcaption>The plant's speed (blue) and "
+                   "motor torque (grey) against sim time while the rider holds walk assist "
+                   "(shaded); the motor may not drive the bike past the dashed line "
+                   f"({data.limit_kmh:g} km/h: the {max_kmh:g} km/h walk limit, red, + "
+                   f"{margin_kmh:g} km/h). Coasting faster downhill with no torque is "
+                   "allowed.</figcaption></figure>")
+    if len(spans) > MAX_HOLD_PLOTS:
+        out.append(f"<p>{len(spans) - MAX_HOLD_PLOTS} more holds are in the summary's "
+                   "<code>walk_assist</code> figures.</p>")
+    return out
 
 
 def legal_section(summary: Mapping[str, Any], plant: PlantSeries | None = None) -> str:
@@ -118,25 +170,12 @@ def legal_section(summary: Mapping[str, Any], plant: PlantSeries | None = None) 
            '<table class="legal"><thead><tr><th>clause</th><th>requirement</th>'
            "<th>threshold</th><th>figure</th><th>verdict</th></tr></thead><tbody>",
            *rows, "</tbody></table>"]
-    run_on = gates.get("run_on") or {}
-    stops: Sequence[Mapping[str, Any]] = (run_on.get("figures") or {}).get("stops") or []
-    if plant is not None and len(plant) and stops:
-        limit = float((run_on.get("figures") or {}).get("limit_m") or 2.0)
-        no_load = float((run_on.get("thresholds") or {}).get("no_load_nm") or 0.5)
-        for i, stop in enumerate(stops[:MAX_STOP_PLOTS]):
-            svg = stop_svg(plant, stop, limit, no_load, str(i))
-            if svg is None:
-                continue
-            speed = stop.get("speed_kmh")
-            title = (f"Stop of pedalling at {float(stop['stop_s']):.1f} s"
-                     + (f", {float(speed):.1f} km/h" if speed is not None else "")
-                     + f" - {stop.get('verdict') or 'PENDING'}")
-            out.append(f'<figure id="stop-{i}"><h3>{escape(title)}</h3>{svg}<figcaption>The '
-                       "plant's motor torque (blue) and speed (grey) against the distance "
-                       "travelled since the rider stopped pedalling; the torque must be in "
-                       "the green no-load band before the red run-on limit.</figcaption>"
-                       "</figure>")
-        if len(stops) > MAX_STOP_PLOTS:
-            out.append(f"<p>{len(stops) - MAX_STOP_PLOTS} more stops are in the summary's "
-                       "<code>run_on</code> figures.</p>")
+    walk: Mapping[str, Any] = gates.get("walk_assist") or {}
+    ratio: Mapping[str, Any] = gates.get("assist_ratio") or {}
+    if plant is not None and len(plant):
+        out += _stop_figures(gates.get("run_on") or {}, plant)
+        if _exercised(walk):
+            out += _walk_figures(walk, plant)
+    if _exercised(ratio):
+        out += _ratio_figure(ratio)
     return "\n".join(out)
