@@ -39,7 +39,12 @@ from hil.live.address import LiveAddress
 from hil.recorder import LogSink
 from hil.records import RunEnd, RunInfo
 from hil.scenario import Scenario
-from hil.transport import UdpDropCounter, open_drop_counter
+from hil.transport import (
+    SocketDropCounter,
+    UdpDropCounter,
+    enlarge_receive_buffer,
+    open_drop_counter,
+)
 
 log = logging.getLogger(__name__)
 
@@ -191,7 +196,7 @@ def run_bench(opts: BenchOptions) -> BenchResult:
 
     dut: ControllerProcess | None = None
     executive: Executive | None = None
-    drop_counter: UdpDropCounter | None = None
+    drop_counter: UdpDropCounter | SocketDropCounter | None = None
     end: RunEnd | None = None
     previous_handlers: dict[signal.Signals, Any] = {}
 
@@ -226,8 +231,11 @@ def run_bench(opts: BenchOptions) -> BenchResult:
             spin_ns=spin_ns,
             # paced runs hand small batches over every period, in its quiet middle tick
             flush_interval_ns=10_000_000 if paced else ExecConfig.flush_interval_ns)
+        rcvbuf = enlarge_receive_buffer(opts.bus)
+        if rcvbuf is not None:
+            log.info("the bench's receive buffer: %d bytes", rcvbuf)
         drop_counter = open_drop_counter(opts.bus_env.get("CAN_INTERFACE", ""),
-                                         opts.bus_env.get("CAN_CHANNEL", ""))
+                                         opts.bus_env.get("CAN_CHANNEL", ""), opts.bus)
         executive = Executive(
             opts.bus, codec, stepper, initial_row, cfg, sink, gates, progress=opts.progress,
             dut_alive=(lambda: dut.exit_code() is None) if dut is not None else (lambda: True),

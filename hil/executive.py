@@ -56,9 +56,10 @@ from hil.pacers.base import PeriodStepper, PlantInputs, SpanStepper, Stepper, Ti
 from hil.pacers.lockstep import LockstepPacer
 from hil.pacers.realtime import RealtimePacer, ScaledPacer
 from hil.recorder import GateFeed, PeriodColumns, Recorder, RecordSink, period_record
-from hil.records import FrameRecord, Injection, PeriodRecord, RunEnd
+from hil.records import FrameRecord, Injection, PeriodRecord, RunEnd, run_periods
 from hil.timeline import Event, Timeline
 from hil.transmit import Prepared, Transmitter
+from hil.transport import DropSampler
 from hil.txschedule import ClockSignals, Schedule, SignalMapper
 
 log = logging.getLogger(__name__)
@@ -131,10 +132,8 @@ class Executive:
         self.sink, self.gates, self.dut_alive = sink, gates, dut_alive
         self.clock_ns = clock_ns
         self.dut_pid = dut_pid  # the controller process the bench started (None: external)
-        # frames the kernel dropped so far, (at the bench's sockets, at the others'),
-        # sampled once per period (hil.transport)
-        self._read_drops = transport_drops
-        self._drops_seen = (0, 0)
+        # frames the kernel dropped in each period (hil.transport)
+        self.drops = DropSampler(transport_drops)
         bound = binding if binding is not None else default_binding()
         if bound.clock is None and config.time_mode != "REALTIME":
             raise ConfigError(f"binding {bound.path} has no [clock]: its controller runs "
@@ -186,6 +185,7 @@ class Executive:
         self._sim_ms = 0
         self.idle_ms = 0
         self.idle_periods_held = 0  # IDLE periods not sent: the controller was busy
+        self.idle_periods_skipped = 0  # IDLE periods not sent: the bench fell behind
         self._last_record: PeriodRecord | None = None
         self._period_suppressed: tuple[str, ...] = ()
         self.pacer = self._make_pacer()
@@ -297,7 +297,7 @@ class Executive:
                       commands_late: int = 0, drift_ns: int = 0) -> None:
         self._row = np.array(rows[-1], copy=True)
         self.counters.overruns += overruns
-        own_drops, peer_drops = self._new_drops()
+        own_drops, peer_drops = self.drops.sample()
         rec = period_record(
             self.columns, rows, seq=self.recorder.next_seq(), sim_time_s=self._sim_time_s(),
             safe_state=safe, suppressed=self._period_suppressed,
@@ -317,15 +317,6 @@ class Executive:
         new, self._wait_seen_ns = max(0, total - self._wait_seen_ns), total
         return new
 
-    def _new_drops(self) -> tuple[int, int]:
-        """Frames the kernel dropped since the last call: (bench's sockets, the others')."""
-        if self._read_drops is None:
-            return 0, 0
-        own, peers = self._read_drops()
-        new = (own - self._drops_seen[0], peers - self._drops_seen[1])
-        self._drops_seen = (own, peers)
-        return new
-
     # ------------------------------------------------------------------ phases
     def wait_for_controller(self) -> None:
         """IDLE phase: clock + sensors every period until the first command arrives
@@ -334,15 +325,13 @@ class Executive:
 
     def run(self) -> RunEnd:
         """The whole run after :meth:`wait_for_controller`; returns the bench's counters."""
-        n_periods = max(1, math.ceil(self.cfg.duration_s * 1000.0 / self.schedule.control_period_ms
-                                     - 1e-9))
+        n_periods = run_periods(self.cfg.duration_s, self.schedule.control_period_ms)
         gc.collect()  # before the clock starts (short: wait_for_controller froze the heap)
         gc.freeze()
         gc.disable()
         try:
-            if self._read_drops is not None:
-                self._drops_seen = self._read_drops()  # drops before the run are not its own
-            # nor are the handshake's frames judged: a controller answering a backlog of IDLE
+            self.drops.start_run()  # the bench's own drops in the handshake count too
+            # but not the handshake's frames: a controller answering a backlog of IDLE
             # clocks in one burst can overflow the bench's receive buffer on a loaded machine,
             # so each message's alive counter is taken afresh from its first frame of the run
             self.port.codec.reset_rx()

@@ -15,6 +15,14 @@ machine was during the handshake. Held periods are simply not sent, so the
 frames it gets are contiguous, counters included; in IDLE a clock-slaved
 controller counts clocks, not wall time, so nothing times out meanwhile.
 
+A bench that falls behind its IDLE schedule (descheduled, or its period cost more
+than a period) does not catch up: the missed periods are skipped, not sent in a burst.
+IDLE has no sim time to keep, and a burst of clocks answered by a quick controller
+is a burst of commands the bench does not read meanwhile: seen in CI on SocketCAN,
+279 commands and statuses queued at the bench's socket, one more than its default
+receive buffer holds, the lost one a skipped alive counter at sim time 0. What has
+arrived is read before every period's frames are sent.
+
 Before its first frame the garbage collector runs once and what survives is
 frozen, so the run's own collections take microseconds.
 """
@@ -56,22 +64,25 @@ def _idle_until_answered(exe: Executive) -> None:
     pacer = exe.pacer
     watch = pacer.watch if isinstance(pacer, LockstepPacer) else None
     while True:
+        exe.port.drain()  # the answers to the periods sent so far, before any more
+        if exe.commands.got_any:
+            _answered(exe, pacer)
+            return
         if watch is None or not watch.sample().busy:
             exe.transmit_period("IDLE")
             exe.idle_ms += exe.schedule.control_period_ms
         else:
             exe.idle_periods_held += 1
         due += period_ns
+        behind = exe.clock_ns() - due
+        if behind >= 0:  # the next period is due already: skip what was missed, no burst
+            missed = behind // period_ns + 1
+            exe.idle_periods_skipped += missed
+            due += missed * period_ns
         while True:
             now = exe.clock_ns()
             if exe.commands.got_any:
-                if isinstance(pacer, LockstepPacer):
-                    pacer.settle_handshake()
-                if exe.idle_periods_held:
-                    held = (f"IDLE handshake: {exe.idle_periods_held} periods held while "
-                            "the controller was busy")
-                    log.info("%s", held)
-                    exe.sink.write_log(0.0, logging.INFO, __name__, held)
+                _answered(exe, pacer)
                 return
             if now >= due:
                 break
@@ -89,3 +100,18 @@ def _idle_until_answered(exe: Executive) -> None:
                 + (f"; {exe.idle_periods_held} IDLE periods held while it was busy: it never "
                    "waited for a frame" if exe.idle_periods_held else "")
                 + "); is it on the same bus and channel?")
+
+
+def _answered(exe: Executive, pacer: object) -> None:
+    """The first command is in: let the controller settle, and say what IDLE left out."""
+    if isinstance(pacer, LockstepPacer):
+        pacer.settle_handshake()
+    notes = []
+    if exe.idle_periods_held:
+        notes.append(f"{exe.idle_periods_held} periods held while the controller was busy")
+    if exe.idle_periods_skipped:
+        notes.append(f"{exe.idle_periods_skipped} periods skipped: the bench fell behind")
+    if notes:
+        text = "IDLE handshake: " + "; ".join(notes)
+        log.info("%s", text)
+        exe.sink.write_log(0.0, logging.INFO, __name__, text)

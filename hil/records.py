@@ -199,6 +199,12 @@ class Injection:
     to_s: float
 
 
+def run_periods(duration_s: float, control_period_ms: float) -> int:
+    """How many control periods a run of ``duration_s`` has: whole periods, at least one
+    (the bench runs the last one to its end)."""
+    return max(1, math.ceil(duration_s * 1000.0 / control_period_ms - 1e-9))
+
+
 @dataclass(slots=True)
 class RunInfo:
     """What the gates need to know about the run before the first record."""

@@ -16,15 +16,27 @@ The bench samples those counts once per control period and splits them in two:
   was starved of CPU, and the bench cannot tell which; the figure says why a
   controller gate failed, the verdict stands.
 
-SocketCAN exposes no such count to python-can (a full socket queue there shows as
-``SO_RXQ_OVFL``, which python-can does not read); runs on it report none.
+SocketCAN has no such table: a CAN socket's drops are read off the socket itself,
+``SO_MEMINFO``'s ``SK_MEMINFO_DROPS`` (the count ``SO_RXQ_OVFL`` would report with each
+frame, which python-can does not read), so only the bench's own are known there
+(:class:`SocketDropCounter`; ``peers`` is 0).
+
+The bench's socket gets a receive buffer of ``BENCH_RCVBUF_BYTES`` (forced as root, like
+``candump -r``; :func:`enlarge_receive_buffer`): the default one (212 992 bytes) holds
+278 CAN frames (measured on vcan in user-mode Linux 6.1), a backlog the controller's
+answers after a stall of the bench can exceed.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import socket
+import struct
+from collections.abc import Callable
 from typing import NamedTuple
+
+import can
 
 from hil.errors import BusSetupError
 
@@ -33,6 +45,12 @@ log = logging.getLogger(__name__)
 UDP_TABLES = ("/proc/net/udp", "/proc/net/udp6")
 INODE_COLUMN = "inode"
 DROPS_COLUMN = "drops"
+# linux/asm-generic/socket.h, not in Python's socket module
+SO_RCVBUFFORCE = 33
+SO_MEMINFO = 55
+SK_MEMINFO_FIELDS = 9  # linux/sock_diag.h: SK_MEMINFO_VARS
+SK_MEMINFO_DROPS = 8
+BENCH_RCVBUF_BYTES = 4 << 20  # the kernel doubles it: 8 MiB, some 10 000 CAN frames
 
 
 class DropCounts(NamedTuple):
@@ -121,14 +139,76 @@ class UdpDropCounter:
         self._fds = []
 
 
-def open_drop_counter(interface: str, channel: str) -> UdpDropCounter | None:
-    """The drop counter for runs on ``interface`` (``udp_multicast`` only), or None.
+class SocketDropCounter:
+    """Frames the kernel dropped at one socket of this process (``SO_MEMINFO``).
 
-    ``channel`` is the multicast group: an IPv6 group (with a ``:``) is counted in
-    ``/proc/net/udp6``, an IPv4 one in ``/proc/net/udp`` (each table costs about 20 us
-    a read). Call it with the bench's bus already open (its sockets are then the
-    bench's own). An unreadable counter is logged and the run goes on without it.
+    Holds a duplicate of the socket's descriptor; :meth:`read` costs one
+    ``getsockopt``. ``peers`` is always 0: other processes' sockets cannot be read.
     """
+
+    def __init__(self, fileno: int) -> None:
+        self._sock: socket.socket | None = socket.socket(fileno=os.dup(fileno))
+        try:
+            self.read()
+        except OSError as exc:
+            self.close()
+            raise BusSetupError(f"cannot read the socket's drop count (SO_MEMINFO): {exc}"
+                                ) from exc
+
+    def read(self) -> DropCounts:
+        if self._sock is None:
+            raise BusSetupError("the drop counter is closed")
+        raw = self._sock.getsockopt(socket.SOL_SOCKET, SO_MEMINFO, 4 * SK_MEMINFO_FIELDS)
+        return DropCounts(own=struct.unpack(f"{SK_MEMINFO_FIELDS}I", raw)[SK_MEMINFO_DROPS],
+                          peers=0)
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+
+def enlarge_receive_buffer(bus: can.BusABC, nbytes: int = BENCH_RCVBUF_BYTES) -> int | None:
+    """Give ``bus``'s socket a receive buffer of ``nbytes``; the size granted, or None.
+
+    ``SO_RCVBUFFORCE`` (root, or CAP_NET_ADMIN) goes past ``net.core.rmem_max``; without
+    it ``SO_RCVBUF`` is capped there. None for a bus without a socket (``virtual``).
+    """
+    try:
+        fd = bus.fileno()
+    except (NotImplementedError, AttributeError, ValueError):
+        return None
+    if fd < 0:
+        return None
+    with socket.socket(fileno=os.dup(fd)) as sock:
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, nbytes)
+        except OSError:  # not privileged: as far as rmem_max allows
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, nbytes)
+        granted = int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
+    if granted < nbytes:
+        log.warning("the bench's receive buffer is %d bytes (asked for %d; raise "
+                    "net.core.rmem_max or run as root): a backlog of frames may be lost",
+                    granted, nbytes)
+    return granted
+
+
+def open_drop_counter(interface: str, channel: str, bus: can.BusABC | None = None
+                      ) -> UdpDropCounter | SocketDropCounter | None:
+    """The drop counter for runs on ``interface``, or None.
+
+    ``socketcan``: the drops at ``bus``'s socket (:class:`SocketDropCounter`).
+    ``udp_multicast``: ``channel`` is the multicast group: an IPv6 group (with a ``:``)
+    is counted in ``/proc/net/udp6``, an IPv4 one in ``/proc/net/udp`` (each table costs
+    about 20 us a read). Call it with the bench's bus already open (its sockets are then
+    the bench's own). An unreadable counter is logged and the run goes on without it.
+    """
+    if interface == "socketcan" and bus is not None:
+        try:
+            return SocketDropCounter(bus.fileno())
+        except (BusSetupError, OSError, NotImplementedError) as exc:
+            log.warning("%s; frames lost at the bench's socket will not be counted", exc)
+            return None
     if interface != "udp_multicast":
         return None
     table = UDP_TABLES[1] if ":" in channel else UDP_TABLES[0]
@@ -137,3 +217,31 @@ def open_drop_counter(interface: str, channel: str) -> UdpDropCounter | None:
     except BusSetupError as exc:
         log.warning("%s; frames lost in the kernel will not be counted", exc)
         return None
+
+
+class DropSampler:
+    """The drops of each period: what ``read`` (a counter's) says was added since the last
+    sample. None: nothing to read, every period 0, 0.
+
+    At :meth:`start_run` the others' drops so far are set aside (not the run's); the
+    bench's own are not: its socket is the run's, and a frame lost in the IDLE handshake's
+    backlog shows as a skipped alive counter once the run has begun, so those drops
+    charge the run's first period.
+    """
+
+    def __init__(self, read: Callable[[], tuple[int, int]] | None) -> None:
+        self._read = read
+        self._seen = (0, 0)
+
+    def start_run(self) -> None:
+        if self._read is not None:
+            self._seen = (0, self._read()[1])
+
+    def sample(self) -> tuple[int, int]:
+        """(at the bench's sockets, at the others') since the last sample."""
+        if self._read is None:
+            return 0, 0
+        own, peers = self._read()
+        new = (own - self._seen[0], peers - self._seen[1])
+        self._seen = (own, peers)
+        return new

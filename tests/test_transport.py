@@ -6,10 +6,21 @@ import os
 import socket
 from pathlib import Path
 
+import can
 import pytest
 
+from hil.bus import open_bus
 from hil.errors import BusSetupError
-from hil.transport import DropCounts, UdpDropCounter, open_drop_counter, own_socket_inodes
+from hil.transport import (
+    BENCH_RCVBUF_BYTES,
+    DropCounts,
+    DropSampler,
+    SocketDropCounter,
+    UdpDropCounter,
+    enlarge_receive_buffer,
+    open_drop_counter,
+    own_socket_inodes,
+)
 
 SENT = 200
 
@@ -97,8 +108,45 @@ def test_counter_reads_the_named_columns_and_splits_by_inode(tmp_path: Path) -> 
 
 
 def test_only_udp_multicast_gets_a_counter_on_the_groups_table() -> None:
-    assert open_drop_counter("socketcan", "vcan0") is None
+    assert open_drop_counter("socketcan", "vcan0") is None  # no bus: nothing to read
     assert open_drop_counter("virtual", "x") is None
     counter = open_drop_counter("udp_multicast", "239.74.163.2")
     assert counter is not None and counter.read().own >= 0
     counter.close()
+
+
+@pytest.mark.sealed
+def test_the_bench_socket_gets_its_larger_receive_buffer_on_udp_multicast() -> None:
+    """As root the buffer is forced past ``net.core.rmem_max``; the kernel doubles it."""
+    bus = open_bus("udp_multicast", "239.74.163.2")
+    try:
+        granted = enlarge_receive_buffer(bus)
+        assert granted is not None
+        if os.geteuid() == 0:
+            assert granted >= BENCH_RCVBUF_BYTES
+        with socket.socket(fileno=os.dup(bus.fileno())) as sock:
+            assert sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) == granted
+    finally:
+        bus.shutdown()
+    assert enlarge_receive_buffer(can.Bus(interface="virtual", channel="t")) is None
+
+
+def test_a_socket_drop_counter_reads_its_own_socket_and_refuses_after_close() -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        counter = SocketDropCounter(s.fileno())
+        assert counter.read() == DropCounts(own=0, peers=0)
+        counter.close()
+        with pytest.raises(BusSetupError, match="closed"):
+            counter.read()
+
+
+def test_the_handshakes_own_drops_charge_the_first_period_the_others_do_not() -> None:
+    counts = iter([(0, 7), (3, 9), (3, 9), (5, 12)])  # (own, peers) as the counter reads them
+    sampler = DropSampler(lambda: next(counts))
+    sampler.start_run()  # 0 own, 7 at the others' before the run: set aside
+    assert sampler.sample() == (3, 2)
+    assert sampler.sample() == (0, 0)
+    assert sampler.sample() == (2, 3)
+    nothing = DropSampler(None)
+    nothing.start_run()
+    assert nothing.sample() == (0, 0)

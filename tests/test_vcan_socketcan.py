@@ -20,6 +20,7 @@ import can
 import pytest
 
 from hil.codec import Codec, FrameError, default_dbc_path
+from hil.transport import BENCH_RCVBUF_BYTES, SocketDropCounter, enlarge_receive_buffer
 
 pytestmark = pytest.mark.vcan
 
@@ -191,3 +192,42 @@ def test_candump_log_of_python_can_frames_decodes_with_cantools(codec: Codec,
         assert_signals_close({k: float(v) for k, v in fields.items() if k in signals},
                              signals, codec, name)
         assert set(signals) <= set(fields), (name, body)
+
+
+def _flood(tx: can.BusABC, n: int) -> None:
+    for i in range(n):
+        tx.send(can.Message(arbitration_id=0x100, data=i.to_bytes(8, "little"),
+                            is_extended_id=False))
+
+
+def _read_all(rx: can.BusABC) -> list[int]:
+    time.sleep(0.2)  # the loopback delivers in softirq context: let it finish
+    got = []
+    while (msg := rx.recv(0.0)) is not None:
+        got.append(int.from_bytes(msg.data, "little"))
+    return got
+
+
+def test_the_bench_socket_counts_its_drops_and_its_larger_buffer_holds_a_backlog() -> None:
+    """A CAN socket with the default receive buffer holds a few hundred frames (278 on
+    vcan in user-mode Linux 6.1); the kernel drops the rest and counts them at that
+    socket, which ``SocketDropCounter`` reads exactly. With the bench's buffer
+    (``enlarge_receive_buffer``, forced as root) a backlog of 5000 frames is kept whole.
+    """
+    with can.Bus(interface="socketcan", channel=CHANNEL) as rx, \
+            can.Bus(interface="socketcan", channel=CHANNEL) as tx:
+        counter = SocketDropCounter(rx.fileno())
+        assert counter.read().own == 0
+        _flood(tx, 2000)
+        got = _read_all(rx)
+        assert 0 < len(got) < 2000
+        assert got == list(range(len(got)))  # the oldest kept, the newest dropped
+        assert counter.read() == (2000 - len(got), 0)
+
+        granted = enlarge_receive_buffer(rx)
+        assert granted is not None and granted >= BENCH_RCVBUF_BYTES
+        before = counter.read().own
+        _flood(tx, 5000)
+        assert _read_all(rx) == list(range(5000))
+        assert counter.read().own == before
+        counter.close()

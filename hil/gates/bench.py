@@ -26,7 +26,7 @@ class BenchHealth(Gate):
     they fail the gate as soon as a period shows more than allowed. Frames dropped
     (``RunEnd.frames_dropped``: sends that failed, receives that errored) are judged at the
     end, together with the frames the kernel dropped at the bench's own sockets
-    (``transport_drops``, summed over the periods; udp_multicast only, see
+    (``transport_drops``, summed over the periods; udp_multicast and socketcan, see
     :mod:`hil.transport`); drops at the other sockets of the namespace (the controller's)
     are reported as ``peer_drops`` and not judged here. The RX/TX counts are the bench's own
     counters; the numbers of frame records seen are reported beside them

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from typing import Any, ClassVar
 
@@ -11,7 +10,14 @@ from hil.gates.context import BUS_INPUT
 from hil.gates.results import MAX_LISTED
 from hil.gates.sample import Sample
 from hil.icdmap import CLOCK, COMMAND, STATUS
-from hil.records import DIRECTION_RX, DIRECTION_TX, FrameRecord, PeriodRecord, RunEnd
+from hil.records import (
+    DIRECTION_RX,
+    DIRECTION_TX,
+    FrameRecord,
+    PeriodRecord,
+    RunEnd,
+    run_periods,
+)
 
 # decode errors that break E2E protection, and the figure each one is counted in
 E2E_ERRORS = {"BAD_CRC": "bad_crc", "REPEATED_COUNTER": "repeated_counter",
@@ -163,7 +169,7 @@ class CommandTiming(Gate):
         expected = self.ctx.info.duration_s / self.th["period_s"]
         # the end of the run's last control period (the bench runs whole periods)
         control_s = self.icd.control_period_s
-        self.end_s = math.ceil(self.ctx.info.duration_s / control_s - 1e-9) * control_s
+        self.end_s = run_periods(self.ctx.info.duration_s, control_s * 1000.0) * control_s
         self.after_end = 0  # commands received after it: not judged
         icd = self.icd
         self.clock_counter = icd.clock_counter_signal or ""
