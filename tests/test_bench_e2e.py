@@ -58,16 +58,20 @@ def hil_run(out: Path, scenario: str, *, fault: str | None = None, extra: tuple[
     return Run(proc.returncode, out, proc.stdout, proc.stderr)
 
 
-def controller_pids() -> set[int]:
-    """Running reference-controller processes (by command line)."""
+def controller_pids(log: Path | None = None) -> set[int]:
+    """Running reference-controller processes (by command line); with ``log``, only those
+    writing their output to it (the bench sends a controller's stdout to the run folder's
+    ``controller.log``): the other xdist worker starts controllers of its own meanwhile."""
     pids = set()
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
                 cmdline = (entry / "cmdline").read_bytes()
+                stdout = os.readlink(entry / "fd" / "1") if log is not None else ""
             except OSError:
                 continue
-            if b"hil.controller.main" in cmdline and b"pytest" not in cmdline:
+            if b"hil.controller.main" in cmdline and b"pytest" not in cmdline and (
+                    log is None or stdout == str(log)):
                 pids.add(int(entry.name))
     return pids
 
@@ -241,7 +245,6 @@ def test_run_killed_with_sigkill_is_recoverable(tmp_path: Path) -> None:
     from hil.mcaplog.recover import recover_file
 
     out = tmp_path / "killed"
-    before = controller_pids()
     argv = [sys.executable, "-m", "hil.cli.main", "run", "--scenario", "soak_6pct",
             "--controller", CONTROLLER, "--interface", "udp_multicast", "--channel", GROUP,
             "--time-mode", "realtime", "--out", str(out), "--quiet"]
@@ -253,14 +256,17 @@ def test_run_killed_with_sigkill_is_recoverable(tmp_path: Path) -> None:
         time.sleep(0.2)
     assert mcap.exists(), "the run never started logging"
     time.sleep(3.0)
+    ours = controller_pids(out / "controller.log")
+    assert len(ours) == 1, f"this run's controller not found: {ours}"
     killed_at_ns = time.monotonic_ns()
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=10)
     # the controller (a process group of its own) must not outlive the bench
     deadline = time.monotonic() + 10
-    while controller_pids() - before and time.monotonic() < deadline:
+    while controller_pids(out / "controller.log") and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not controller_pids() - before, "the controller outlived the SIGKILLed bench"
+    assert not controller_pids(out / "controller.log"), (
+        f"the controller {ours} outlived the SIGKILLed bench")
     fixed = tmp_path / "fixed.mcap"
     stats = recover_file(mcap, fixed)
     assert stats.messages > 0
