@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import re
+import struct
 import subprocess
 import sys
 import threading
@@ -25,7 +26,7 @@ from mcap.reader import make_reader
 
 from hil.errors import LiveError
 from hil.live.address import LiveAddress, parse_address
-from hil.live.client import Session, collect
+from hil.live.client import MAX_RESUBSCRIBES, LiveMessage, Session, _read, collect
 from hil.live.server import LiveServer
 from hil.summary_diff import differences
 
@@ -96,6 +97,50 @@ def test_the_server_publishes_what_it_is_given_with_its_log_time() -> None:
     assert session.times_ns == sorted(session.times_ns) and session.times_ns
 
 
+class _EndOfScriptError(Exception):
+    """The scripted server has said everything."""
+
+
+class _ScriptedServer:
+    """A websocket stand-in: replies from a script, records what the client sends."""
+
+    def __init__(self, script: list[str | bytes]) -> None:
+        self.script = list(script)
+        self.sent: list[dict[str, Any]] = []
+
+    def recv(self, timeout: float | None = None) -> str | bytes:
+        if not self.script:
+            raise _EndOfScriptError
+        return self.script.pop(0)
+
+    def send(self, text: str) -> None:
+        self.sent.append(json.loads(text))
+
+
+def test_a_subscription_refused_as_unknown_is_sent_again() -> None:
+    """foxglove-sdk can refuse a subscription to a channel it has just advertised (see
+    hil.live.client); the client subscribes again and gets the channel's messages."""
+    advertise = json.dumps({"op": "advertise", "channels": [
+        {"id": 1, "topic": "/can/tx"}, {"id": 2, "topic": "/plant/state"}]})
+    refused = json.dumps({"op": "status", "level": 2, "message": "Unknown channel ID: 1"})
+    data = struct.pack("<BIQ", 1, 1, 5_000_000) + b"frame"  # subscription 1: /can/tx
+    ws = _ScriptedServer([advertise, refused, data])
+    session = Session()
+    with pytest.raises(_EndOfScriptError):
+        _read(ws, "ws://test", lambda t: True, session, 1.0, None)
+    assert ws.sent == [
+        {"op": "subscribe",
+         "subscriptions": [{"id": 1, "channelId": 1}, {"id": 2, "channelId": 2}]},
+        {"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 1}]}]
+    assert session.messages == [LiveMessage("/can/tx", 5_000_000, b"frame")]
+    assert session.notices == [json.loads(refused)]
+    # not for ever: MAX_RESUBSCRIBES times at most
+    ws = _ScriptedServer([advertise] + [refused] * (MAX_RESUBSCRIBES + 3))
+    with pytest.raises(_EndOfScriptError):
+        _read(ws, "ws://test", lambda t: True, Session(), 1.0, None)
+    assert len(ws.sent) == 1 + MAX_RESUBSCRIBES
+
+
 # --- a live run against its own MCAP -------------------------------------------------------
 
 def _mcap_messages(path: Path, topics: set[str]) -> dict[str, list[tuple[int, bytes]]]:
@@ -153,7 +198,9 @@ def test_a_live_viewer_gets_what_the_mcap_holds_and_a_stuck_one_changes_nothing(
     received = Counter(m.topic for m in session.messages)
     for topic in TOPICS:
         # every topic is served; at least 95 % of the file's messages reached the viewer
-        assert received[topic] >= 0.95 * len(mcap[topic]) > 0, (topic, received, len(mcap[topic]))
+        assert received[topic] >= 0.95 * len(mcap[topic]) > 0, (
+            topic, received, len(mcap[topic]),
+            [n for n in session.notices if n.get("op") != "unadvertise"])
     by_time: dict[tuple[str, int], list[bytes]] = defaultdict(list)
     for topic, messages in mcap.items():
         for log_ns, data in messages:

@@ -158,9 +158,9 @@ class CommandTiming(Gate):
         self.clock_wall_ns: dict[int, int] = {}
         self.clocks_sent = 0
         self.trailing_s: float | None = None
-        # (seq, from_s, to_s, excused_from_s): a period out of tolerance, and where a bench
-        # fault must start to excuse it
-        self.pending: deque[tuple[int, float, float, float]] = deque()
+        # (seq, excused_from_s, to_s): a period out of tolerance ending at to_s, and where
+        # a bench fault must start to excuse it
+        self.pending: deque[tuple[int, float, float]] = deque()
         self.previous_from_s: float | None = None  # the start of the period before the last
         # gaps closed by a command stamped later than the newest plant record: judged
         # once the plant records of the gap are in (a bench that fell behind reads a
@@ -223,12 +223,12 @@ class CommandTiming(Gate):
             # controller on absolute deadlines sends the next one on time): a bench fault
             # in the period before excuses it too
             excused_from = before if dt < self.th["period_s"] and before is not None else last
-            self.pending.append((rec.seq, last, t, excused_from))
+            self.pending.append((rec.seq, excused_from, t))
 
     def _judge(self, upto_s: float) -> None:
         """Decide the out-of-tolerance periods that ended by ``upto_s`` (a closed period)."""
         while self.pending and self.pending[0][2] <= upto_s + EPS_S:
-            seq, _last, t, excused_from = self.pending.popleft()
+            seq, excused_from, t = self.pending.popleft()
             if self.ctx.bench_fault_in(excused_from, t) is not None:
                 self.excused_periods += 1
                 continue

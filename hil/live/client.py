@@ -7,6 +7,14 @@ subscribe to chosen topics as they are advertised, and collect ``messageData``
 (opcode 1: subscription id u32, log time u64, payload) and ``time``
 (opcode 2) until the server goes away. The tests and
 ``benchmarks/live_cost.py`` use it; it speaks through ``websockets``.
+
+A subscription the server refuses with "Unknown channel ID: N" for a channel it has
+just advertised is sent again (``RESUBSCRIBE_AFTER_S`` later, at most
+``MAX_RESUBSCRIBES`` times): foxglove-sdk 0.30 queues a channel's advertisement before
+it records the channel as advertised to that client (``advertise_channels`` in
+``connected_client.rs``), so a client that answers quickly, on a loaded machine, can
+subscribe in between and be refused. Seen in CI: every message of ``/can/tx`` (once
+``/plant/state``) missing from a live run's viewer, the others complete.
 """
 
 from __future__ import annotations
@@ -25,6 +33,9 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 _OP_MESSAGE_DATA = 1
 _OP_TIME = 2
 _HEAD = struct.Struct("<BIQ")  # opcode, subscription id, log time
+UNKNOWN_CHANNEL = "Unknown channel ID: "  # foxglove-sdk's refusal of a subscription
+RESUBSCRIBE_AFTER_S = 0.05
+MAX_RESUBSCRIBES = 5
 
 
 @dataclass(frozen=True)
@@ -42,6 +53,8 @@ class Session:
     messages: list[LiveMessage] = field(default_factory=list)
     times_ns: list[int] = field(default_factory=list)
     server_info: dict[str, object] = field(default_factory=dict)
+    # the server's other text messages (``status``, ``unadvertise``, ...), as received
+    notices: list[dict[str, Any]] = field(default_factory=list)
 
 
 def connect(url: str, timeout_s: float) -> Any:
@@ -86,6 +99,8 @@ def collect(url: str, topics: Collection[str] | Callable[[str], bool], *,
 def _read(ws: Any, url: str, wanted: Callable[[str], bool], session: Session,
           idle_timeout_s: float, stuck_until: Callable[[], bool] | None) -> None:
     subs: dict[int, str] = {}
+    sub_of_channel: dict[int, int] = {}
+    retries: dict[int, int] = {}
     next_sub = 1
     stop_reading_at = time.monotonic() + 1.0
     while True:
@@ -107,10 +122,14 @@ def _read(ws: Any, url: str, wanted: Callable[[str], bool], session: Session,
                     session.channels[ch["id"]] = ch
                     if wanted(ch["topic"]):
                         subs[next_sub] = ch["topic"]
+                        sub_of_channel[ch["id"]] = next_sub
                         new.append({"id": next_sub, "channelId": ch["id"]})
                         next_sub += 1
                 if new:
                     ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+            else:
+                session.notices.append(msg)
+                _resubscribe_if_refused(ws, msg, sub_of_channel, retries)
             continue
         if frame[0] == _OP_MESSAGE_DATA:
             _, sub_id, log_ns = _HEAD.unpack_from(frame)
@@ -118,3 +137,22 @@ def _read(ws: Any, url: str, wanted: Callable[[str], bool], session: Session,
         elif frame[0] == _OP_TIME:
             session.times_ns.append(struct.unpack_from("<Q", frame, 1)[0])
 
+
+
+def _resubscribe_if_refused(ws: Any, msg: dict[str, Any], sub_of_channel: dict[int, int],
+                            retries: dict[int, int]) -> None:
+    """Subscribe again to a channel the server just refused as unknown (module docstring)."""
+    text = str(msg.get("message", ""))
+    if msg.get("op") != "status" or not text.startswith(UNKNOWN_CHANNEL):
+        return
+    try:
+        channel_id = int(text[len(UNKNOWN_CHANNEL):])
+    except ValueError:
+        return
+    sub_id = sub_of_channel.get(channel_id)
+    if sub_id is None or retries.get(channel_id, 0) >= MAX_RESUBSCRIBES:
+        return
+    retries[channel_id] = retries.get(channel_id, 0) + 1
+    time.sleep(RESUBSCRIBE_AFTER_S)
+    ws.send(json.dumps({"op": "subscribe",
+                        "subscriptions": [{"id": sub_id, "channelId": channel_id}]}))

@@ -8,6 +8,12 @@ most ``message_backlog`` messages per client and drops the oldest when a
 client does not read, so a slow or stuck viewer loses messages and never
 holds up the publisher. With the ``time`` capability the server also
 broadcasts the sim time, which Foxglove uses as the live playback time.
+
+A known SDK race (foxglove-sdk 0.30, ``advertise_channels`` queues the advertisement
+before it records the channel as advertised): a viewer that subscribes within that
+instant is refused with a status error "Unknown channel ID: N" and gets nothing of that
+channel. :mod:`hil.live.client` subscribes again; in the Foxglove app, re-select the
+topic (the app shows the error).
 """
 
 from __future__ import annotations
