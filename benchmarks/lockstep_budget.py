@@ -112,6 +112,7 @@ def main() -> int:
     from hil import recorder
     from hil.cli.main import main as hil_main
     from hil.codec import Codec
+    from hil.dutwatch import ControllerWatch
     from hil.frameport import FramePort
     from hil.gates import GateSet
     from hil.mcaplog.sink import ProcessLogSink
@@ -123,13 +124,15 @@ def main() -> int:
     b.wrap(Codec, "decode", "codec: decode")
     b.wrap(UdpMulticastBus, "send", "send (python-can + sendto)")
     b.wrap(UdpMulticastBus, "recv", "waiting for the controller (recv)")
-    b.wrap(FramePort, "send_encoded", "frame records, echo filter")
+    b.wrap(FramePort, "transmit", "frame records, echo filter")
+    b.wrap(FramePort, "record_sent", "frame records, echo filter")
     b.wrap(FramePort, "_handle", "frame records, echo filter")
     b.wrap(GateSet, "on_record", "gates")
     for attr in ("write_frame", "write_period", "write_log", "write_gate_event", "flush"):
         b.wrap(ProcessLogSink, attr, "log (hand-off to the MCAP writer)")
     b.wrap(recorder, "period_record", "period record")
     b.wrap(UdpDropCounter, "read", "drop counter (/proc/net/udp)")
+    b.wrap(ControllerWatch, "sample", "controller watch (/proc/PID/task)")
     b.wrap(lockstep.LockstepPacer, "run", "pacer loop and the rest")
 
     cost_ns = timer_cost_ns()

@@ -28,6 +28,7 @@ CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 # states of a thread that has not had its chance: running or runnable, uninterruptible
 # (disk, page fault), stopped (SIGSTOP, a debugger): only S (and idle kernel states) is idle
 BUSY_STATES = frozenset("RDTt")
+BUSY_REFRESH = 100  # ControllerWatch.busy() calls between two looks at the process tree
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,6 +49,43 @@ class ControllerWatch:
     def __init__(self, pid: int, proc: str = "/proc") -> None:
         self.pid = pid
         self.proc = proc
+        self._stat_fds: list[int] = []  # busy(): each thread's stat, kept open
+        self._busy_calls = 0
+
+    def busy(self) -> bool:
+        """Whether some thread of the tree is runnable, cheaply: one ``pread`` per thread.
+
+        The threads' ``stat`` files stay open (procfs makes each read afresh); the
+        tree is looked up again every ``BUSY_REFRESH`` calls and when a thread ended,
+        so a thread or process that joined it is seen within ``BUSY_REFRESH`` calls.
+        For the once-a-period question "has the controller gone back to sleep" (its
+        tree does not change once it runs); :meth:`sample` looks the whole tree up
+        every time.
+        """
+        self._busy_calls += 1
+        if not self._stat_fds or self._busy_calls % BUSY_REFRESH == 0:
+            self._reopen()
+        for fd in self._stat_fds:
+            try:
+                if _stat_fields(os.pread(fd, 1024, 0).decode())[0] in BUSY_STATES:
+                    return True
+            except (OSError, ValueError):
+                self._reopen()  # a thread ended: the next call sees the tree as it is now
+                return self.sample().busy
+        return False
+
+    def close(self) -> None:
+        for fd in self._stat_fds:
+            os.close(fd)
+        self._stat_fds = []
+
+    def _reopen(self) -> None:
+        self.close()
+        for path in self._thread_files("stat"):
+            try:
+                self._stat_fds.append(os.open(path, os.O_RDONLY))
+            except OSError:
+                continue
 
     def _pids(self) -> list[int]:
         """``pid`` and its descendants (through ``task/*/children``)."""

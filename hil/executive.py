@@ -212,9 +212,8 @@ class Executive:
         (a sent frame's, and any in LOCKSTEP) or, paced, the tick it arrived in."""
         if not self.recorder.running:
             return math.nan
-        if received_ns is None or not isinstance(self.pacer, RealtimePacer):
-            return self._sim_time_s()
-        return self.pacer.sim_ms_of(self.pacer.tick_at(received_ns)) / 1000.0
+        at_ms = self.pacer.frame_sim_ms(received_ns) if received_ns is not None else None
+        return self._sim_time_s() if at_ms is None else at_ms / 1000.0
 
     # ---------------------------------------------------------------- frames
     def transmit_period(self, run_state: str,
@@ -246,25 +245,16 @@ class Executive:
                       on_sent: Callable[[], None] | None = None) -> None:
         self.transmitter.send(prepared, on_sent)
 
-    def hold_frames(self) -> None:
-        self.recorder.hold()
-
-    def release_frames(self) -> None:
-        self.recorder.release()
-
     def _on_rx(self, rec: FrameRecord, decoded: Decoded) -> None:
         self.recorder.frame(rec)
         if decoded.signals is None:
             return
         if decoded.message == self.command_name:
-            at_s = 0.0  # in the handshake, or stamped before the clock started
             in_run = self.recorder.running and rec.sim_time_s >= 0.0
-            if in_run:
-                at_s = rec.sim_time_s
+            at_s = rec.sim_time_s if in_run else 0.0  # 0: the handshake's, or stamped before
             apply = partial(self.commands.on_command, decoded.signals, not decoded.errors, at_s)
-            if in_run and isinstance(self.pacer, RealtimePacer):
-                # the plant runs on the old command up to the tick this one arrived in
-                self.pacer.on_command(self.pacer.tick_at(rec.wall_time_ns), apply)
+            if in_run:  # paced, the plant runs on the old command up to this one's tick
+                self.pacer.command_arrived(rec.wall_time_ns, apply)
             else:
                 apply()
         elif (decoded.message == self._status and not decoded.errors
@@ -278,13 +268,13 @@ class Executive:
     def plant_failed(self, exc: PlantError) -> None:
         self.stop_reason = "plant_error"
         log.error("%s", exc)
-        self.sink.write_log(self._sim_time_s(), logging.ERROR, "plant", str(exc))
+        self.recorder.log(self._sim_time_s(), logging.ERROR, "plant", str(exc))
 
     def warn(self, message: str) -> None:
-        self.sink.write_log(self._sim_time_s(), logging.WARNING, "hil.executive", message)
+        self.recorder.log(self._sim_time_s(), logging.WARNING, "hil.executive", message)
 
     def housekeeping(self) -> None:
-        self.housekeeper.maybe_run(self._last_record)
+        self.recorder.later(lambda: self.housekeeper.maybe_run(self._last_record))
 
     def stop_on_fail(self) -> bool:
         if self.gates.failed and self.cfg.stop_on_fail:
@@ -298,16 +288,19 @@ class Executive:
         self._row = np.array(rows[-1], copy=True)
         self.counters.overruns += overruns
         own_drops, peer_drops = self.drops.sample()
-        rec = period_record(
-            self.columns, rows, seq=self.recorder.next_seq(), sim_time_s=self._sim_time_s(),
-            safe_state=safe, suppressed=self._period_suppressed,
+        make = partial(
+            period_record, self.columns, rows, seq=self.recorder.next_seq(),
+            sim_time_s=self._sim_time_s(), safe_state=safe, suppressed=self._period_suppressed,
             tick_lateness_ns=tuple(lateness_ns), tick_overruns=overruns,
             transport_drops=own_drops, peer_drops=peer_drops,
             frame_lateness_ns=tuple(frame_lateness_ns or ()), commands_late=commands_late,
             drift_ns=drift_ns,
             controller_wait_ns=self._controller_wait_ns() if frame_lateness_ns is not None else 0)
+        self.recorder.later(partial(self._emit_period, make))  # made and handed on in turn
+
+    def _emit_period(self, make: Callable[[], PeriodRecord]) -> None:
+        self._last_record = rec = make()
         self.recorder.emit(rec)
-        self._last_record = rec
 
     def _controller_wait_ns(self) -> int:
         """How long the controller waited for a CPU since the last call (0: not watched)."""
@@ -347,6 +340,7 @@ class Executive:
             if self.stop_requested and self.stop_reason == "completed":
                 self.stop_reason = "interrupted"
         finally:
+            self.recorder.catch_up()
             gc.enable()
             gc.unfreeze()
             self._stop()
@@ -367,6 +361,8 @@ class Executive:
                 period_ticks=self._period_ticks, tick_ms=self.schedule.tick_ms,
                 timeout_s=cfg.lockstep_timeout_s, degraded_wait_s=cfg.degraded_wait_s,
                 watch=self.watch,
+                # --stop-on-fail: the gates must have judged a period before the next is sent
+                defer_records=not cfg.stop_on_fail,
                 clock_ns=self.clock_ns)
         span = cast(SpanStepper, self.stepper)  # checked in __init__
         pacer_cls = ScaledPacer if cfg.time_mode == "SCALED" else RealtimePacer
@@ -390,4 +386,6 @@ class Executive:
             end = self.clock_ns() + self.schedule.control_period_ms * 1_000_000
             while self.clock_ns() < end:
                 self.port.poll(max(0.0, (end - self.clock_ns()) / 1e9))
+        if self.watch is not None:
+            self.watch.close()
         self.sink.flush()

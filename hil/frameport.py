@@ -5,6 +5,12 @@ for the GIL). It turns each frame into a :class:`~hil.records.FrameRecord` and
 hands it on through ``on_tx`` / ``on_rx``; a send that fails or a receive that
 errors is counted in :class:`PortCounters`, logged, and the run goes on.
 
+A period's frames go out as a burst (:meth:`FramePort.transmit`, one after the
+other) and are recorded after the last one (:meth:`FramePort.record_sent`), so
+the controller has the whole period, clock included, while the bench makes the
+records and the gates read them; the records (and their order) are the same as
+sending and recording one frame at a time.
+
 ``udp_multicast`` loops the bench's own transmissions back to it: the port
 remembers its last 64 payloads and drops their echoes (counted in
 ``own_echoes``), so they never appear as received frames.
@@ -28,6 +34,16 @@ log = logging.getLogger(__name__)
 
 ECHO_MEMORY = 64  # own payloads remembered for echo filtering
 MAX_STAMP_AGE_NS = 500_000_000  # kernel receive stamps further from now are not trusted
+
+
+@dataclass(frozen=True)
+class Sent:
+    """A frame that went out and is not yet recorded (:meth:`FramePort.transmit`)."""
+
+    name: str
+    msg: can.Message
+    wall_time_ns: int
+    sim_time_s: float
 
 
 @dataclass
@@ -62,7 +78,16 @@ class FramePort:
 
     def send_encoded(self, name: str, signals: Mapping[str, float],
                      msg: can.Message) -> bytes | None:
-        """Send a frame encoded beforehand (``codec.encode(name, signals)``)."""
+        """Send and record a frame encoded beforehand (``codec.encode(name, signals)``)."""
+        sent = self.transmit(name, msg)
+        return self.record_sent(sent, signals) if sent is not None else None
+
+    def transmit(self, name: str, msg: can.Message) -> Sent | None:
+        """Send a frame encoded beforehand, not yet recorded (None: the send failed).
+
+        Every :class:`Sent` must be handed to :meth:`record_sent` before the port
+        receives again.
+        """
         wall_ns = self.clock_ns()
         try:
             self.bus.send(msg, timeout=0.0)
@@ -71,11 +96,16 @@ class FramePort:
             log.warning("send %s failed: %s", name, exc)
             return None
         self.counters.frames_tx += 1
-        rec = tx_frame_record(name, signals, msg, self._sim_time_s(None), wall_ns, self.codec)
-        key = (msg.arbitration_id, rec.data)
+        key = (msg.arbitration_id, bytes(msg.data))
         self._recent_tx.append(key)
         if msg.arbitration_id == self.clock_id:
             self._last_clock = key
+        return Sent(name, msg, wall_ns, self._sim_time_s(None))
+
+    def record_sent(self, sent: Sent, signals: Mapping[str, float]) -> bytes:
+        """Record a frame :meth:`transmit` sent; its payload."""
+        rec = tx_frame_record(sent.name, signals, sent.msg, sent.sim_time_s,
+                              sent.wall_time_ns, self.codec)
         self._on_tx(rec)
         return rec.data
 

@@ -6,13 +6,20 @@ and :func:`rx_frame_record` for frames, :func:`period_record` for the plant's
 ``seq`` order and hands each to the log sink and the gates; frames of the IDLE
 handshake wait in a buffer until the scenario clock starts and then get their
 negative sim times (the wall time before RunState RUNNING).
+
+The hand-off can wait (:meth:`Recorder.defer` until :meth:`Recorder.catch_up`):
+the records are numbered at once and handed on later in the same order, with the
+log lines and jobs queued among them (:meth:`Recorder.log`, :meth:`Recorder.later`),
+so the sink and the gates see exactly what they would have seen at once. LOCKSTEP
+hands a period's records over while the controller works on the next period.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from functools import partial
 from typing import TYPE_CHECKING, Any, Protocol
 
 import can
@@ -191,6 +198,7 @@ class Recorder:
         self.running = False
         self._pre_run: list[FrameRecord] = []
         self._held: list[FrameRecord] | None = None
+        self._queue: list[Callable[[], None]] | None = None  # deferred hand-offs, in order
 
     def next_seq(self) -> int:
         self.seq += 1
@@ -239,9 +247,39 @@ class Recorder:
         """:meth:`timeline` for one applied :class:`~hil.timeline.Event`, and a log line."""
         self.timeline(sim_time_s, event.kind, position_m, event.record_detail())
         log.info("event at %.3f s: %s", sim_time_s, event.label())
-        self.sink.write_log(sim_time_s, logging.INFO, "hil.timeline", f"event: {event.label()}")
+        self.log(sim_time_s, logging.INFO, "hil.timeline", f"event: {event.label()}")
+
+    # ------------------------------------------------------------ deferred hand-off
+    def defer(self) -> None:
+        """Queue every hand-off from now on, until :meth:`catch_up`."""
+        if self._queue is None:
+            self._queue = []
+
+    def later(self, job: Callable[[], None]) -> None:
+        """Run ``job`` now, or in its turn after the records queued before it."""
+        if self._queue is None:
+            job()
+        else:
+            self._queue.append(job)
+
+    def catch_up(self) -> None:
+        """Hand on everything queued since :meth:`defer`, in order; no more queuing."""
+        queue, self._queue = self._queue, None
+        for job in queue or ():
+            job()
+
+    def log(self, sim_time_s: float, level: int, name: str, message: str) -> None:
+        """A line of the run's log, in its place among the records."""
+        self.later(partial(self.sink.write_log, sim_time_s, level, name, message))
 
     def emit(self, rec: RunRecord) -> None:
+        """Hand a numbered record to the log sink and the gates (queued while deferred)."""
+        if self._queue is not None:
+            self._queue.append(partial(self._hand_off, rec))
+            return
+        self._hand_off(rec)
+
+    def _hand_off(self, rec: RunRecord) -> None:
         if isinstance(rec, FrameRecord):
             self.sink.write_frame(rec)
         elif isinstance(rec, FaultRecord):

@@ -167,12 +167,20 @@ class Transmitter:
         return out
 
     def send(self, prepared: list[Prepared], on_sent: Callable[[], None] | None = None) -> None:
-        """Send in order; ``on_sent`` right after each frame went out."""
+        """Send in order, ``on_sent`` right after each frame went out; then record them.
+
+        The records are made once the whole burst is out (:meth:`FramePort.transmit`),
+        so the controller works on the period while the bench does its bookkeeping.
+        """
+        sent = []
         for p in prepared:
-            data = self.port.send_encoded(p.name, p.signals, p.msg)
-            if data is None:
+            out = self.port.transmit(p.name, p.msg)
+            if out is None:
                 continue
-            if p.name == self._clock_name:
-                self.commands.clock_sent(self.codec.counter_in(p.name, data))
+            sent.append((out, p))
             if on_sent is not None and p.name != FLOOD_NAME:  # a flood has no schedule
                 on_sent()
+        for out, p in sent:
+            data = self.port.record_sent(out, p.signals)
+            if p.name == self._clock_name:
+                self.commands.clock_sent(self.codec.counter_in(p.name, data))

@@ -15,6 +15,7 @@ from collections.abc import Callable, Collection
 
 import can
 import pytest
+from can.interfaces.virtual import VirtualBus
 from test_controller_harness import (
     CUTOFF,
     DERATE,
@@ -37,7 +38,12 @@ from test_controller_harness import (
 from control.law import IQ_CAP_A, KT_NM_PER_A
 from hil.codec import Codec
 from hil.controller.faults import FIRMWARE_REFERENCE, ControllerOptions
-from hil.controller.runtime import MAX_CONSECUTIVE_RECV_ERRORS, ControllerLoop
+from hil.controller.runtime import (
+    MAX_CONSECUTIVE_RECV_ERRORS,
+    SLAVED_POLL_NS,
+    SLAVED_RECV_TIMEOUT_S,
+    ControllerLoop,
+)
 from hil.errors import ControllerError
 
 IQ_TOL_A = 0.006  # half the IqRequest resolution (0.01 A) plus float slack
@@ -367,3 +373,51 @@ def test_a_closed_bus_fails_sends_and_receives_without_crashing_the_step() -> No
     with pytest.raises(ControllerError, match="in a row"):
         loop.run()
     assert loop.summary.recv_errors == MAX_CONSECUTIVE_RECV_ERRORS
+
+
+class RecvSpyBus(VirtualBus):
+    """python-can's ``virtual`` bus, noting the timeout of every ``recv``."""
+
+    def __init__(self, channel: str) -> None:
+        super().__init__(channel=channel)
+        self.timeouts: list[float | None] = []
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        self.timeouts.append(timeout)
+        return super().recv(timeout)
+
+
+def test_after_a_sensor_frame_the_slaved_loop_polls_for_the_clock_then_blocks() -> None:
+    """The bench sends the clock last, right after the sensor frames: the loop polls for it
+    (so the bench's sends need not wake a sleeping receiver) and blocks again once it came,
+    or once ``SLAVED_POLL_NS`` passed without it."""
+    channel = "ctrl-poll"
+    spy = RecvSpyBus(channel)
+    bench = can.Bus(interface="virtual", channel=channel)
+    stop = threading.Event()
+    loop = ControllerLoop(spy, ControllerOptions(), stop, Codec.load())
+    thread = threading.Thread(target=loop.run, name="controller-poll")
+    thread.start()
+    try:
+        driver = LockstepDriver(bench)
+        driver.start()
+        driver.run(3)
+        spy.timeouts.clear()
+        driver.period()
+        time.sleep(0.01)  # the loop is back to waiting for the next period
+        polls = [t for t in spy.timeouts if t == 0.0]
+        assert polls, spy.timeouts  # between the first sensor frame and the clock
+        assert spy.timeouts[-1] == SLAVED_RECV_TIMEOUT_S  # and blocks again after the clock
+        assert loop.summary.commands_sent >= 4
+        spy.timeouts.clear()
+        driver.send_sensors()  # a period whose clock never comes
+        time.sleep(SLAVED_POLL_NS / 1e9 + 0.05)
+        assert 0.0 in spy.timeouts
+        assert spy.timeouts[-1] == SLAVED_RECV_TIMEOUT_S, spy.timeouts[-5:]
+        assert loop.summary.clocks == driver.clock_counter  # every clock was handled
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
+        spy.shutdown()
+        bench.shutdown()
+    assert not thread.is_alive()

@@ -6,7 +6,7 @@ import subprocess
 import sys
 import time
 
-from hil.dutwatch import ControllerWatch
+from hil.dutwatch import BUSY_REFRESH, ControllerWatch
 
 SPIN = "import time\nt = time.time()\nwhile time.time() - t < 30: pass\n"
 
@@ -79,3 +79,30 @@ def test_a_process_that_ended_is_not_alive():
     s = ControllerWatch(p.pid).sample()
     assert not s.alive
     assert not s.busy
+
+
+def _busy_within_refresh(watch: ControllerWatch, want: bool) -> bool:
+    """busy() gives ``want`` within one refresh of its view of the tree."""
+    return any(watch.busy() is want for _ in range(BUSY_REFRESH + 1))
+
+
+def test_busy_reads_the_same_states_through_its_open_files_and_follows_the_tree():
+    """busy() (the once-a-period look, kept-open stat files) agrees with sample(), and
+    finds a process that joined the tree within ``BUSY_REFRESH`` calls."""
+    # a shell whose first child sleeps, then a second child spins
+    script = (f"{sys.executable} -c 'import time; time.sleep(1.5)'; "
+              f"{sys.executable} -c '{SPIN}'; true")
+    p = subprocess.Popen(["/bin/sh", "-c", script], start_new_session=True)
+    w = ControllerWatch(p.pid)
+    try:
+        assert _settle(w, want_busy=False)  # the shell waits, its first child sleeps
+        assert _busy_within_refresh(w, want=False)
+        assert not w.busy()
+        assert _settle(w, want_busy=True, within_s=15.0)  # the second child spins
+        assert _busy_within_refresh(w, want=True)
+        assert w.busy()
+    finally:
+        w.close()
+        subprocess.run(["pkill", "-s", str(p.pid)], check=False)
+        p.kill()
+        p.wait()

@@ -5,7 +5,8 @@ sealed udp_multicast: on a quiet machine; with the controller stopped
 (SIGSTOP) for 2 s early and 3 s mid-run, longer than any wall-clock timeout would
 allow, the extreme of a controller starved of CPU; and with CPU hogs on both cores. The
 three ``summary.json`` must agree in every verdict and figure, wall-clock
-figures aside (:mod:`hil.summary_diff`).
+figures aside (:mod:`hil.summary_diff`), and the MCAPs must hold the same records in
+the same order (:mod:`record_stream`), the controller's statuses included.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
+from record_stream import first_difference, record_stream
 
 from hil.mcaplog.reader import read_run
 from hil.summary_diff import differences
@@ -31,6 +33,7 @@ SCENARIO = "reference_cycle"  # 60 s of sim time, several seconds of wall time
 
 def _differences(a: dict, b: dict) -> list[str]:
     a, b = dict(a), dict(b)
+    a["mcap"] = b["mcap"] = None  # each run's own folder
     a["dut"] = b["dut"] = None  # the command line names each run's own pid file
     # the frame counts of the IDLE handshake (on the wall clock by design, icd.md: how many
     # IDLE periods pass before the controller's first command depends on how fast it
@@ -50,9 +53,14 @@ def _bench(out: Path, pidfile: Path, program: str = "-m hil.controller.main"
 
 
 def _finish(proc: subprocess.Popen[str], out: Path) -> dict:
+    """The run's summary, with its MCAP's path under ``"mcap"``."""
     output, _ = proc.communicate(timeout=600)
     assert (out / "summary.json").exists(), output
-    return json.loads((out / "summary.json").read_text())
+    return {**json.loads((out / "summary.json").read_text()), "mcap": out / f"{SCENARIO}.mcap"}
+
+
+def _same_records(a: dict, b: dict) -> str | None:
+    return first_difference(record_stream(a["mcap"]), record_stream(b["mcap"]))
 
 
 def _pid(pidfile: Path) -> int:
@@ -93,6 +101,7 @@ def test_a_controller_stopped_for_seconds_changes_nothing(quiet: dict, tmp_path:
     stopped = _finish(proc, tmp_path)
     assert stopped["wall_duration_s"] > 3.0  # the bench really waited through the stop
     assert _differences(quiet, stopped) == []
+    assert _same_records(quiet, stopped) is None
 
 
 def _state(pid: int) -> str:
@@ -136,3 +145,4 @@ def test_cpu_hogs_on_both_cores_change_nothing(quiet: dict, tmp_path: Path) -> N
             h.kill()
             h.wait()
     assert _differences(quiet, loaded) == []
+    assert _same_records(quiet, loaded) is None

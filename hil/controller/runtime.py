@@ -7,7 +7,11 @@ One thread, no python-can Notifier: the loop calls ``bus.recv`` itself.
 
 - Clock-slaved modes (``TimeMode`` SCALED or LOCKSTEP): blocking ``recv``; every
   valid ``BENCH_Clock`` runs one control step and sends one ``MCU_Command``
-  echoing its ``BENCH_Clock_Counter``. The time base is SimTime (ms); while
+  echoing its ``BENCH_Clock_Counter``. After a sensor frame the period's clock is
+  on its way (the bench sends it last, within about 100 us), so the loop polls
+  for up to ``SLAVED_POLL_NS`` before it blocks again: a sender that has to wake
+  a receiver blocked in ``recv`` pays for the wake-up in its ``send``.
+  The time base is SimTime (ms); while
   SimTime does not advance (IDLE, PAUSED) each clock counts as one clock cycle
   (``GenMsgCycleTime`` of ``BENCH_Clock``), so sensor supervision runs before
   the scenario clock starts too.
@@ -62,6 +66,7 @@ CLOCK_REJECT = frozenset({"BAD_CRC", "WRONG_DLC", "UNKNOWN_ID", "EXTENDED_ID", "
                           "REMOTE_FRAME"})
 
 SLAVED_RECV_TIMEOUT_S = 0.05  # how often a blocked loop looks at stop_event
+SLAVED_POLL_NS = 300_000  # after a sensor frame, poll this long for the clock before blocking
 MAX_CONSECUTIVE_RECV_ERRORS = 1000
 MAX_DRAIN_FRAMES = 64  # frames handled before a due REALTIME step, at most
 MAX_TIMESTAMP_AGE_S = 0.5  # older bus receive timestamps are not trusted
@@ -137,6 +142,7 @@ class ControllerLoop:
         self.tx_frames = 0
         self._slaved_ms = 0.0
         self._recv_errors_in_a_row = 0
+        self._clock_coming = False  # slaved: a sensor frame came, the period's clock not yet
         self._last_sim_ms: int | None = None
         self._ranges = {name: _signal_ranges(codec, name)
                         for name in (self.command_name, self.status_name)}
@@ -156,6 +162,8 @@ class ControllerLoop:
                 timeout_s = (self.due_ns - now_ns) / 1e9
             else:
                 timeout_s = SLAVED_RECV_TIMEOUT_S
+                if self._clock_coming and self._poll_for_clock():
+                    return self._stopped()
             if self._receive(timeout_s):
                 return self._stopped()
         self.summary.stop_reason = "stop_event"
@@ -165,6 +173,17 @@ class ControllerLoop:
         self.summary.stop_reason = "stopped"
         logger.info("RunState STOPPED after %d clocks: controller stops", self.summary.clocks)
         return self.summary
+
+    def _poll_for_clock(self) -> bool:
+        """Slaved: poll for up to ``SLAVED_POLL_NS`` (wall) while the period's clock is on
+        its way; True on RunState STOPPED. The frames handled are the same as a
+        blocking ``recv`` would give: only when they are read changes."""
+        end_ns = time.perf_counter_ns() + SLAVED_POLL_NS
+        while self._clock_coming and not self.realtime and time.perf_counter_ns() < end_ns:
+            if self._receive(0.0):
+                return True
+        self._clock_coming = False
+        return False
 
     def _receive(self, timeout_s: float, max_frames: int = 1) -> bool:
         """Receive and handle up to ``max_frames`` frames; True on RunState STOPPED."""
@@ -210,6 +229,7 @@ class ControllerLoop:
                 self._start_clockless()
             stamp_ms = self._arrival_ms(msg) if self.realtime else None
             self.core.on_sensor(name, decoded.signals, errors, stamp_ms)
+            self._clock_coming = not self.realtime
             if errors:
                 logger.debug("sensor frame %s: %s", name, ", ".join(errors))
             return False
@@ -242,6 +262,7 @@ class ControllerLoop:
         return now_ms
 
     def _on_clock(self, decoded: Decoded, errors: tuple[str, ...]) -> bool:
+        self._clock_coming = False
         rejected = CLOCK_REJECT.intersection(errors)
         if rejected or decoded.signals is None:
             self.summary.bad_clocks += 1

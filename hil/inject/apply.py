@@ -308,8 +308,7 @@ def injector_for(faults: Sequence[FaultInjection], codec: Codec, recorder: Recor
 
     def on_event(t_s: float, event: str, detail: dict[str, Any]) -> None:
         recorder.fault(t_s, event, detail)
-        recorder.sink.write_log(t_s, logging.WARNING, "hil.inject",
-                                f"fault {event}: {detail['label']}")
+        recorder.log(t_s, logging.WARNING, "hil.inject", f"fault {event}: {detail['label']}")
 
     return Injector(faults, codec, on_event)
 

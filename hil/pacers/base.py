@@ -11,6 +11,7 @@ import numpy as np
 from hil.command import CommandTracker
 from hil.errors import PlantError
 from hil.frameport import FramePort
+from hil.recorder import Recorder
 
 
 class TickStepper(Protocol):
@@ -68,6 +69,9 @@ class RunLoop(Protocol):
     stop_requested: bool
     port: FramePort
     commands: CommandTracker
+    # the run's records: hold() the frames back while a period closes, or defer() the
+    # whole hand-off to the log and the gates until catch_up()
+    recorder: Recorder
 
     @property
     def sim_ms(self) -> int: ...
@@ -90,12 +94,6 @@ class RunLoop(Protocol):
     def send_prepared(self, prepared: list[Any],
                       on_sent: Callable[[], None] | None = None) -> None:
         """Send frames prepared before; ``on_sent`` right after each one went out."""
-
-    def hold_frames(self) -> None:
-        """Keep frame records back (the frame path must not wait for gates or the log)."""
-
-    def release_frames(self) -> None:
-        """Hand the held frame records on, after anything recorded since holding began."""
 
     def reference(self) -> tuple[float, bool]:
         """The current reference for the tick starting now, and whether it is the safe state."""

@@ -1,5 +1,12 @@
 """LOCKSTEP: per period, send, wait for the echoing command, then step all its ticks at once.
 
+A period's record (and the next period's records up to its clock frame) go to
+the log and the gates once the next period's frames are out, while the
+controller works (:meth:`hil.recorder.Recorder.defer`): the same records in
+the same order, off the round trip; not with ``defer_records=False`` (the
+executive's choice with ``--stop-on-fail``, whose gates must have judged a period
+before the next one is sent).
+
 After sending a period's clock frame the pacer waits for the ``MCU_Command``
 echoing that clock's counter, then runs the period's ticks in one plant
 dispatch. The machine's load must not decide a verdict, so how long the
@@ -44,6 +51,9 @@ DEGRADED_SLICE_S = 0.002  # ... right after a skipped clock
 IDLE_SAMPLES = 3  # consecutive idle looks that make a clock skipped
 CPU_LIMIT_S = 2.0  # controller CPU time without an answer that makes a clock skipped
 STALL_LIMIT_S = 600.0  # wall time a runnable controller may go without CPU before the run ends
+SETTLE_POLL_S = 0.0001  # after the answer, how often the pacer looks whether the controller sleeps
+SETTLE_CPU_S = 0.05  # controller CPU after an answer that shows it never sleeps between clocks
+SETTLE_CPU_EVERY = 20  # looks at whether it sleeps per look at its CPU time
 
 
 class LockstepPacer:
@@ -51,17 +61,19 @@ class LockstepPacer:
 
     def __init__(self, loop: RunLoop, stepper: PeriodStepper, inputs: PlantInputs, *,
                  period_ticks: int, tick_ms: float, timeout_s: float, degraded_wait_s: float,
-                 watch: ControllerWatch | None = None,
+                 watch: ControllerWatch | None = None, defer_records: bool = True,
                  clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
         self.loop, self.stepper, self.inputs = loop, stepper, inputs
         self.period_ticks, self.tick_ms = period_ticks, tick_ms
         self.timeout_s, self.degraded_wait_s = timeout_s, degraded_wait_s
         self.watch = watch
+        self.defer_records = defer_records
         self.clock_ns = clock_ns
         self.timeouts = 0  # clocks that went unanswered (skipped, or timed out without a watch)
         self.waits_beyond_slice = 0  # answers that took longer than one look
         self.stop_reason: str | None = None
         self._recently_answered = True
+        self._settles = True  # the controller sleeps between clocks (see _await_rest_of_answer)
         self._why = ""
 
     def run(self, n_periods: int, t0_ns: int = 0) -> None:
@@ -73,6 +85,9 @@ class LockstepPacer:
             if loop.stop_requested:
                 break
             loop.transmit_period("RUNNING")
+            # the last period's records go to the log and the gates while the controller
+            # works on this one
+            loop.recorder.catch_up()
             try:
                 self._await_echo()
             except BenchStarvedError as exc:
@@ -94,11 +109,24 @@ class LockstepPacer:
                 loop.sim_ms = start_ms
                 loop.plant_failed(exc)
                 return
+            loop.sim_ms = start_ms
+            self._await_rest_of_answer()  # mostly done while the plant stepped
             loop.sim_ms = round(start_ms + ticks * tick_ms)
+            if self.defer_records:
+                loop.recorder.defer()
             loop.finish_period(rows, safe, [0] * ticks, 0)
             loop.housekeeping()
             if loop.stop_on_fail():
                 break
+
+    def command_arrived(self, wall_ns: int, apply: Callable[[], None]) -> None:
+        """A command received while running: the reference at once (the plant is not
+        stepping while the pacer waits for it)."""
+        apply()
+
+    def frame_sim_ms(self, received_ns: int) -> None:
+        """A frame's sim time is the current one (the plant stands still between periods)."""
+        return None
 
     def settle_handshake(self) -> None:
         """Before RUNNING: let the controller answer every IDLE clock it still holds.
@@ -192,6 +220,41 @@ class LockstepPacer:
                     f"without getting {CPU_LIMIT_S} s of CPU: the machine is too loaded")
             if self._wait(slice_ns):
                 return True
+
+    def _await_rest_of_answer(self) -> None:
+        """Read until the controller sleeps again: what it sends with its command (its
+        ``MCU_Status``) belongs to this period, however busy the machine is.
+
+        Without this the status raced the period's end: read in this period or the
+        next, it was stamped 10 ms apart (a fault code's reaction time with it) and
+        numbered before or after the period's record. A controller that keeps its
+        CPU busy after answering (``SETTLE_CPU_S`` of CPU time) never sleeps between
+        clocks: its frames are then stamped as they come. Without a process to watch
+        (``external``) the frames are read as they come, too.
+        """
+        watch, port = self.watch, self.loop.port
+        if watch is None or not self._settles:
+            return
+        first_cpu: int | None = None
+        start = self.clock_ns()
+        looks = 0
+        while self.loop.dut_alive() and (self.clock_ns() - start) / 1e9 < STALL_LIMIT_S:
+            if not watch.busy():  # mostly at once: it finished while the plant stepped
+                port.drain()
+                return
+            port.poll(SETTLE_POLL_S)
+            looks += 1
+            if looks % SETTLE_CPU_EVERY:
+                continue
+            s = watch.sample()  # the CPU time, now and then
+            first_cpu = s.cpu_ticks if first_cpu is None else first_cpu
+            if (s.cpu_ticks - first_cpu) / CLOCK_TICKS_PER_S >= SETTLE_CPU_S:
+                self._settles = False
+                what = (f"the controller stays busy after its answers ({SETTLE_CPU_S} s of "
+                        "CPU): its frames after a command are stamped when they arrive")
+                log.warning("LOCKSTEP: %s", what)
+                self.loop.warn(f"lockstep: {what}")
+                return
 
     def _await_echo_timed(self) -> bool:
         """Without a process to watch: wait ``timeout_s`` (wall), degraded after a timeout."""

@@ -149,6 +149,14 @@ class RealtimePacer:
         while deferred and deferred[0][0] <= tick:
             deferred.popleft()[1]()
 
+    def command_arrived(self, wall_ns: int, apply: Callable[[], None]) -> None:
+        """A command received at ``wall_ns``: the plant runs on the old one up to its tick."""
+        self.on_command(self.tick_at(wall_ns), apply)
+
+    def frame_sim_ms(self, received_ns: int) -> int:
+        """The sim time of the tick a frame received at ``received_ns`` arrived in."""
+        return self.sim_ms_of(self.tick_at(received_ns))
+
     def on_command(self, arrival_tick: int, apply: Callable[[], None]) -> None:
         """A command arrived in ``arrival_tick``: the ticks before it run on the old one,
         then ``apply`` makes it the reference.
@@ -217,13 +225,13 @@ class RealtimePacer:
                 prepared = loop.reprepare(prepared, self._rows[-1])
             frame_late: list[int] = []
             if prepared is not None:
-                loop.hold_frames()
+                loop.recorder.hold()  # the frame path waits for no gate or log
                 loop.send_prepared(prepared, on_sent=partial(self._sent, frame_late, due))
             if p > 0:
                 self._close_period(due)
             self.limit = start_tick + ticks  # the next record to close is this period's
             if prepared is not None:
-                loop.release_frames()
+                loop.recorder.release()  # after the record closed meanwhile
             self._frame_late = frame_late
             self._watch_drift(frame_late, p)
             loop.housekeeping()
