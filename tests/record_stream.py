@@ -1,9 +1,11 @@
 """A LOCKSTEP run's MCAP as the sequence of what it recorded, for exact run-to-run comparison.
 
 LOCKSTEP is deterministic: two runs of one scenario must record the same frames, plant
-records, gate events and statuses in the same order, with the same numbers, whatever the
-machine's load. Left out: what is on the wall clock by design (wall times, the IDLE
-handshake's sim times before 0 and its frame counts, so the ``seq`` numbers too), the
+records, gate events and statuses in the same order, whatever the
+machine's load. Left out: what is on the wall clock by design (wall times; the IDLE
+handshake's frames, stamped before sim time 0, whose number depends on how fast the
+controller starts, and with them the ``seq`` numbers and the frames' alive counters,
+CRCs and payloads, which run on from the handshake's), the
 raw ``/can/*`` frames (wall-clock stamps; their content is in ``/frames/*``), the log
 lines and the run's info, end and summary (compared through ``summary.json``).
 """
@@ -18,6 +20,9 @@ from mcap.reader import make_reader
 
 WALL_FIELDS = frozenset({"seq", "wall_time_ns", "controller_wait_ns", "frame_lateness_ns",
                          "tick_lateness_ns", "drift_ns"})
+# alive counters run on from the handshake's frames, and the CRCs (and payloads) with them
+E2E_FIELDS = frozenset({"data"})
+E2E_SIGNALS = ("_Counter", "_CRC")
 NOT_COMPARED = frozenset({"/log", "/can/rx", "/can/tx", "/bench/summary", "/bench/run_info",
                           "/bench/run_end"})
 
@@ -30,10 +35,14 @@ def record_stream(mcap: Path) -> list[tuple[str, Any]]:
         for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
             if channel.topic in NOT_COMPARED:
                 continue
-            body = {k: v for k, v in json.loads(message.data).items()
-                    if k not in WALL_FIELDS
-                    and not (k == "sim_time_s" and isinstance(v, float) and v < 0)}
-            out.append((channel.topic, body))
+            body = json.loads(message.data)
+            if isinstance(body.get("sim_time_s"), float) and body["sim_time_s"] < 0:
+                continue  # the IDLE handshake's: how many periods it takes is wall-clock
+            kept = {k: v for k, v in body.items() if k not in WALL_FIELDS | E2E_FIELDS}
+            if isinstance(kept.get("signals"), dict):
+                kept["signals"] = {k: v for k, v in kept["signals"].items()
+                                   if not k.endswith(E2E_SIGNALS)}
+            out.append((channel.topic, kept))
     return out
 
 

@@ -129,6 +129,7 @@ def test_a_controller_stopped_with_its_socket_open_during_the_handshake_changes_
     os.kill(pid, signal.SIGCONT)
     stopped = _finish(proc, tmp_path)
     assert _differences(quiet, stopped) == []
+    assert _same_records(quiet, stopped) is None
     logs = [line["message"] for line in read_run(tmp_path / f"{SCENARIO}.mcap").logs]
     held = [m for m in logs if m.startswith("IDLE handshake:")]
     assert held, logs  # the bench saw the stop and held its frames
