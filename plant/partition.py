@@ -3,10 +3,19 @@
 The substep integrates the FAST states (position, speed, odometer, q-axis
 current: time constants from 5 ms) with classic RK4, and the SLOW states (SOC,
 RC branches with tau >= 10 s, thermal nodes with tau >= 40 s, the rider's W'
-with tau >= 300 s) together with the energy accumulators by explicit Euler at
-the substep's start (h = 100 us, so h / tau <= 1e-5: the first-order error is
-far below anything a gate or the audit can see; the audit's rectangle-rule
-error telescopes to h/2 (P_end - P_start), a few hundredths of a joule).
+with tau >= 300 s) by explicit Euler at the substep's start (h = 100 us, so
+h / tau <= 1e-5: the first-order error is far below anything a gate can see).
+
+The energy accumulators (the flows, last in the slow vector) are summed at the
+substeps' starts too (the rectangle rule), then corrected once per tick to the
+trapezoid rule over every substep: the drive is constant over a tick, so the
+rectangle's error within it telescopes to h/2 (P_end - P_start), which
+:func:`plant.step.advance` adds from the flows at the tick's two ends. Without it
+the audit saw that error (0.022 J over the reference cycle, and 0.05 % of a
+single 10 ms period that starts a 35 A current step); with it, what is left is
+second order, and first order only where a flow depends on a slow state (the
+rider's W'), which the fast stages see frozen over the substep
+(``plant/README.md``, "The energy audit's residual").
 
 Why: every right-hand-side output costs a compiled kernel launch inside the
 scan on XLA:CPU. RK4 stages 2-4 only need the 4 fast derivatives, so XLA's
@@ -43,7 +52,8 @@ def slow_vector(s: PlantState) -> Any:
 
 
 N_FAST = len(FAST_FIELDS)
-N_SLOW = len(SLOW_FIELDS) + len(FLOW_TERMS)
+N_SLOW_STATES = len(SLOW_FIELDS)  # the slow vector's states; the energy flows follow them
+N_SLOW = N_SLOW_STATES + len(FLOW_TERMS)
 
 
 def to_vector(s: PlantState) -> Any:

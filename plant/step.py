@@ -2,8 +2,8 @@
 
 A tick (``params.tick_s``, default 1 ms) is ``params.substeps`` (default 10)
 substeps in one ``lax.scan``; inputs are held constant over the tick.
-Fast states go by RK4, slow states and energy accumulators by Euler inside each
-substep (:mod:`plant.partition`). The function is pure and bit-for-bit
+Fast states go by RK4, slow states by Euler inside each substep, the energy
+accumulators by the trapezoid rule (:mod:`plant.partition`). The function is pure and bit-for-bit
 reproducible: the same (params, state,
 inputs) give the same bits. Wrap it in ``jax.jit`` (or use
 :class:`plant.realtime.TickStepper`) so that one tick is one compiled call.
@@ -27,7 +27,14 @@ from plant.dynamics import Aux, Drive, derivatives, tick_constants
 from plant.integrate import rk4_step
 from plant.motor import current_reference_a
 from plant.params import PlantParams
-from plant.partition import IQ_INDEX, SPEED_INDEX, assemble, fast_vector, slow_vector
+from plant.partition import (
+    IQ_INDEX,
+    N_SLOW_STATES,
+    SPEED_INDEX,
+    assemble,
+    fast_vector,
+    slow_vector,
+)
 from plant.rider import RIDE
 from plant.route import altitude_at, grade_at
 from plant.state import FLOW_TERMS, STORED_TERMS, PlantState, stored_energy
@@ -216,8 +223,9 @@ def step(
     """Advance the plant by one tick of ``params.tick_s`` under ``inputs``.
 
     Each of the ``params.substeps`` substeps advances the fast states by classic RK4
-    and the slow states and energy accumulators by explicit Euler from the substep's
-    start (see :mod:`plant.partition` for why and how accurate), then localizes any
+    and the slow states by explicit Euler from the substep's start, the energy
+    accumulators by the trapezoid rule (see :mod:`plant.partition` for why and how
+    accurate), then localizes any
     crossing of ``params.crossing_speed_kmh`` inside the substep.
     """
     s_end, _, _, out = advance(params, state, fast_vector(state), slow_vector(state), inputs)
@@ -272,8 +280,15 @@ def advance(
     acc = _Crossings(up=up_at.seen, up_time_s=up_time_s, up_speed_mps=up_speed_mps,
                      down=down_at.seen, down_time_s=down_time_s, down_speed_mps=down_speed_mps,
                      iq_peak_abs_a=iq_peak, infeasible=infeasible_any)
+    # the substeps sum the flows by the rectangle rule; adding h/2 (P_end - P_start) makes
+    # it the trapezoid rule over every substep (the drive is constant over the tick, so the
+    # rectangle's error telescopes; plant/partition.py)
+    _, ks_start, _ = rhs(xf0, xs0)
+    s_rect = assemble(state, xf_end, xs_end, t_start + params.tick_s)
+    ds_end, aux = derivatives(params, s_rect, drive, consts)
+    xs_end = jnp.concatenate([xs_end[:N_SLOW_STATES], xs_end[N_SLOW_STATES:] + (0.5 * h) * (
+        slow_vector(ds_end)[N_SLOW_STATES:] - ks_start[N_SLOW_STATES:])])
     s_end = assemble(state, xf_end, xs_end, t_start + params.tick_s)
-    _, aux = derivatives(params, s_end, drive, consts)
     finite = jnp.all(jnp.isfinite(xf_end)) & jnp.all(jnp.isfinite(xs_end))
     error = (jnp.where(finite, 0, ERROR_NONFINITE_STATE)
              + jnp.where(acc.infeasible | aux.battery_infeasible, ERROR_BATTERY_INFEASIBLE, 0)

@@ -102,9 +102,15 @@ def test_bad_construction_is_refused() -> None:
 
 def test_period_stepper_equals_tick_stepper_bit_for_bit() -> None:
     """LOCKSTEP's one-dispatch period gives exactly the states TickStepper gives one by one,
-    and the same outputs to their last bits (XLA may round an output's arithmetic
-    differently in the two programs: seen once in pack_current_a, 7e-15 relative)."""
+    and the same outputs and energy accumulators to their last bits (XLA may round an
+    output's arithmetic differently in the two programs: seen once in pack_current_a,
+    7e-15 relative; and in an accumulator's end-of-tick trapezoid correction, 1.4e-16:
+    the accumulators feed nothing back into the states)."""
+    from plant.partition import N_FAST, N_SLOW, N_SLOW_STATES
     from plant.realtime import N_STATE, PeriodStepper
+
+    states = list(range(N_FAST + N_SLOW_STATES)) + list(range(N_FAST + N_SLOW, N_STATE))
+    flows = slice(N_FAST + N_SLOW_STATES, N_FAST + N_SLOW)
 
     params = default_params(Route.from_table([0.0, 25.0, 90.0], [0.0, 0.06, -0.03]))
     state0 = initial_state(params, speed_mps=6.0)
@@ -118,8 +124,10 @@ def test_period_stepper_equals_tick_stepper_bit_for_bit() -> None:
         one_by_one = np.stack([ticks.tick(float(i), AMBIENT_K, 1.0, 7.0) for i in iq])
         assert rows.shape == one_by_one.shape
         np.testing.assert_allclose(rows, one_by_one, rtol=1e-13, atol=0.0, equal_nan=True)
-        np.testing.assert_array_equal(np.asarray(periods._z)[:N_STATE],
-                                      np.asarray(ticks._z)[:N_STATE])
+        np.testing.assert_array_equal(np.asarray(periods._z)[states],
+                                      np.asarray(ticks._z)[states])
+        np.testing.assert_allclose(np.asarray(periods._z)[flows], np.asarray(ticks._z)[flows],
+                                   rtol=1e-14, atol=0.0)
 
 
 def test_period_stepper_keeps_its_state_on_a_plant_error() -> None:

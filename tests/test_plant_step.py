@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from plant._jax import jax
+from plant.audit import audit_table
 from plant.params import PlantParams, default_params
 from plant.route import Route
 from plant.state import PlantState, initial_state
@@ -186,3 +187,20 @@ def test_not_pedalling_the_crank_stands_on_its_freewheel() -> None:
     assert float(out.speed_mps) > 4.0
     assert float(out.cadence_rpm) == 0.0
     assert float(out.pedal_torque_nm) == 0.0 and float(out.rider_power_w) == 0.0
+
+
+def test_a_current_step_closes_the_audit_within_one_period() -> None:
+    """10 ms from rest with a 35 A step (a ``--stop-on-fail`` run cut after one period): the
+    audit closes to the trapezoid's error. The rectangle rule the substeps use alone left
+    h/2 x (P_end - P_start) of every tick: -5.1e-4 J of the 0.81 J put in (0.051 %, over
+    the gate's 0.05 %), measured before the tick's end correction (``plant/step.py``);
+    with it, -1.7e-5 J (0.0017 %)."""
+    params = default_params(Route.constant(0.0))
+    _, outs = run_ticks(params, initial_state(params), 10, TickInputs(35.0, AMBIENT_K, 0.0, 0.0))
+    last = outs[-1]
+    table = audit_table({name: float(getattr(last, name)) for name in TickOutputs._fields
+                         if name.startswith("e_")})
+    assert table["magnetic_j"] > 0.1  # the step did store energy in the inductance
+    assert table["energy_in_j"] > 0.5
+    assert abs(table["residual_j"]) < 5e-5
+    assert table["closure_error_pct"] < 0.005
