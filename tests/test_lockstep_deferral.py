@@ -61,6 +61,10 @@ def test_stop_on_fail_stops_in_the_period_that_failed(tmp_path: Path) -> None:
                      controller_fault="over-cap", check=False, extra=("--stop-on-fail",))
     assert run.summary["verdict"] == "FAIL"
     assert run.summary["gates"]["current_cap"]["verdict"] == "FAIL"
+    # the one period's 35 A step closes the audit (it FAILed on the rectangle rule's error,
+    # 0.055 %, before the plant summed its energy flows by the trapezoid rule)
+    assert run.summary["gates"]["energy_audit"]["verdict"] == "PASS"
+    assert run.summary["energy_audit"]["closure_error_pct"] < 0.005
     periods: list[float] = []
     fails: list[float] = []
     with run.mcap.open("rb") as f:
