@@ -18,6 +18,7 @@ from collections.abc import Sequence
 
 from hil import __version__
 from hil.errors import ConfigError, HilError
+from hil.leancan import skip_mf4
 
 EXIT_OK = 0
 EXIT_FAIL = 1
@@ -62,6 +63,8 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
+    if next((a for a in args_list if a in VERBS), None) == "run":
+        skip_mf4()  # a bench run writes no MF4: half a second less to start (hil/leancan.py)
     parser = build_parser(args_list)
     args = parser.parse_args(args_list)
     level = logging.DEBUG if args.debug else logging.INFO if args.verbose else logging.WARNING

@@ -29,6 +29,7 @@ from types import FrameType
 from hil import __version__
 from hil.controller.faults import FAULTS, ControllerOptions, FaultSpec, parse_fault
 from hil.errors import ConfigError, HilError
+from hil.leancan import skip_mf4
 
 logger = logging.getLogger("hil.controller")
 
@@ -75,6 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    skip_mf4()  # a controller writes no MF4: half a second less to start (hil/leancan.py)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
