@@ -18,7 +18,8 @@ runs the same compiled code: bit for bit the ticks of one-tick dispatches.
 
 Compiled programs are kept in a persistent cache (``$HIL_JAX_CACHE``, default
 ``~/.cache/ebike-hil/jax``), so only the first run of a scenario pays for
-compilation.
+compilation, and the traced programs beside it (``$HIL_JAX_CACHE-programs``,
+:mod:`plant.programs`), so only the first run of a scenario traces the twin.
 """
 
 from __future__ import annotations
@@ -47,9 +48,12 @@ log = logging.getLogger(__name__)
 TICK_S = 1e-3
 SUBSTEPS = 10
 CACHE_ENV = "HIL_JAX_CACHE"
+PROGRAMS_SUFFIX = "-programs"  # plant.programs' folder: $HIL_JAX_CACHE-programs
 
 
 def _enable_compilation_cache() -> None:
+    """JAX's compilation cache in ``$HIL_JAX_CACHE``, the traced programs beside it."""
+    from plant import programs
     from plant._jax import jax
 
     cache = Path(os.environ.get(CACHE_ENV, Path.home() / ".cache" / "ebike-hil" / "jax"))
@@ -60,6 +64,7 @@ def _enable_compilation_cache() -> None:
         return
     jax.config.update("jax_compilation_cache_dir", str(cache))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    programs.use_cache(cache.with_name(cache.name + PROGRAMS_SUFFIX))
 
 
 @contextmanager

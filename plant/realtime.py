@@ -30,6 +30,7 @@ from plant._jax import jax, jnp
 from plant.errors import TwinConfigError, TwinStepError
 from plant.params import PlantParams
 from plant.partition import N_FAST, N_SLOW, from_vector, to_vector
+from plant.programs import cached_jit
 from plant.state import STORED_TERMS, PlantState
 from plant.step import (
     ERROR_BAD_INPUT,
@@ -87,7 +88,9 @@ def _span(params: PlantParams, ticks: int) -> Any:
     span, outputs included, as one function (``plant/_jax.py``), and :class:`TickStepper`
     (``ticks`` = 1) and :class:`PeriodStepper` run the very same loop body: their ticks are
     bit for bit the same (a trip count XLA could see would let it inline a one-tick loop
-    and round differently around it).
+    and round differently around it). With :mod:`plant.programs`' cache on (the bench's),
+    the traced program is kept on disk and a later stepper of the same parameters
+    loads it instead of tracing the model again.
     """
     def span(z: Any, u: Any, n: Any) -> Any:
         rows0 = jnp.zeros((ticks, N_OUTPUTS), dtype=jnp.float64)
@@ -100,7 +103,10 @@ def _span(params: PlantParams, ticks: int) -> Any:
         x, rows = jax.lax.fori_loop(0, n, tick, (z[:N_STATE], rows0))
         return jnp.concatenate([x, rows.ravel()])
 
-    return jax.jit(span)
+    args = (jax.ShapeDtypeStruct((N_STATE + ticks * N_OUTPUTS,), jnp.float64),
+            jax.ShapeDtypeStruct((ticks, N_INPUTS), jnp.float64),
+            jax.ShapeDtypeStruct((), jnp.int32))
+    return cached_jit(f"span{ticks}", span, params, args)
 
 
 def _packed(state: PlantState, ticks: int) -> Any:
