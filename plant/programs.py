@@ -20,8 +20,9 @@ versions, the source of every module of ``plant`` (a change to the model is a ne
 the program's name, its parameters (every field of the frozen parameter PyTree, arrays
 by dtype, shape and bytes, floats by their exact hex) and the shapes and dtypes of its
 arguments. Nothing else is baked into a program. A file that cannot be read or
-deserialized is reported, removed and made again; a folder that cannot be written
-leaves the run uncached, never failed.
+deserialized is reported, removed and made again; a folder that cannot be written, or
+an environment without ``flatbuffers`` (which ``jax.export`` serializes with), leaves
+the run uncached, never failed.
 
 Off unless :func:`use_cache` names a folder (the bench does, beside its compilation
 cache): ``python -m plant.verify``, the offline runner and the plant's tests trace as
@@ -151,6 +152,12 @@ def cached_jit(name: str, fn: Callable[..., Any], params: Any,
     """
     jitted = jax.jit(fn)
     if _cache_dir is None:
+        return jitted
+    try:  # jax.export's (de)serialization needs it; JAX itself does not
+        import flatbuffers  # noqa: F401
+    except ImportError:
+        log.warning("the flatbuffers package is not installed (pip install flatbuffers): "
+                    "the traced plant program is not kept, every run traces it")
         return jitted
     from jax import export
 

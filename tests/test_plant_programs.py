@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -108,3 +109,13 @@ def test_a_folder_that_cannot_be_written_leaves_the_run_uncached(
     assert any("cannot keep the traced plant program" in r.getMessage()
                for r in caplog.records)
     assert blocked.read_text() == "not a folder"
+
+
+def test_without_flatbuffers_the_run_traces_and_keeps_nothing(
+        cache: Path, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "flatbuffers", None)  # import flatbuffers: ImportError
+    rows = _rows(default_params(ROUTE))
+    assert rows.shape == (3 * TICKS, rows.shape[1])
+    assert any("flatbuffers package is not installed" in r.getMessage()
+               for r in caplog.records)
+    assert not cache.exists()
