@@ -430,3 +430,27 @@ def test_after_a_sensor_frame_the_slaved_loop_polls_for_the_clock_then_blocks() 
         spy.shutdown()
         bench.shutdown()
     assert not thread.is_alive()
+
+
+def test_its_own_frames_looped_back_are_dropped_before_decoding(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """udp_multicast hands the controller a copy of every frame it sends: known by ID,
+    they are dropped before the decode (most of what a frame costs), and counted nowhere."""
+    codec = Codec.load()
+    bus = can.Bus(interface="virtual", channel="own-echo", receive_own_messages=False)
+    try:
+        loop = ControllerLoop(bus, ControllerOptions(), threading.Event(), codec)
+        decoded: list[int] = []
+        decode = codec.decode
+        monkeypatch.setattr(codec, "decode",
+                            lambda msg: decoded.append(msg.arbitration_id) or decode(msg))
+        for name in ("MCU_Command", "MCU_Status", "BENCH_Battery"):
+            spec = codec.db.get_message_by_name(name)
+            msg = can.Message(arbitration_id=spec.frame_id, data=bytes(spec.length),
+                              is_extended_id=False)
+            assert loop.handle_frame(msg) is False
+        battery = codec.db.get_message_by_name("BENCH_Battery").frame_id
+        assert decoded == [battery]  # the bench's frame is decoded, the two of ours are not
+        assert loop.summary.foreign_frames == 0
+    finally:
+        bus.shutdown()

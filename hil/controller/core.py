@@ -11,7 +11,8 @@ base of the current mode. Per step:
                   BENCH_HMI's level, SystemEnable, WalkAssist, BrakeLever (ICD 1.1;
                   hil.controller.rider), the profile read while IDLE
     law         = control.law.step(params_of_profile, state, speed_kmh, torque_nm,
-                                   case_temp_k, numpy, rider)
+                                   case_temp_k, control.scalar, rider)
+                  (control.scalar: NumPy's answers for one value at a time, at Python's speed)
 
 (those signal names and units are the default binding's: with ``--binding`` the law's
 inputs come from the signals the binding names, converted to these units; see
@@ -29,9 +30,8 @@ import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from control import law
+from control import law, scalar
+from control.scalar import f64
 from hil.binding import Binding
 from hil.binding import default as default_binding
 from hil.controller.faults import ControllerOptions
@@ -183,7 +183,7 @@ class ControllerCore:
         self.latched = LatchedFaults(plausibility=options.plausibility, latch=options.latch)
         self._e2e_errors = E2E_ERRORS - options.e2e_ignored
         self.values = SensorValues()
-        self.law_state = law.initial_state(np)
+        self.law_state = law.initial_state(scalar)
         self.counts = FrameCounts()
         self._pending: list[tuple[str, dict[str, float] | None, tuple[str, ...], float | None]] = []
         self.last_command: Command | None = None
@@ -269,8 +269,9 @@ class ControllerCore:
                    if run_state == RUN_RUNNING else self.latched.code)
         fault = latched or comms
         if run_state == RUN_RUNNING:
-            self.law_state, out = law.step(self.law_params, self.law_state, v.speed_kmh,
-                                           v.pedal_torque_nm, v.case_temp_k, np,
+            # one value at a time: control.scalar gives NumPy's answers at Python's speed
+            self.law_state, out = law.step(self.law_params, self.law_state, f64(v.speed_kmh),
+                                           f64(v.pedal_torque_nm), f64(v.case_temp_k), scalar,
                                            self.hmi.rider(v.cadence_rpm, v.motor_rpm))
             derate = float(out.derate_factor)
             if fault != FAULT_NONE:
@@ -279,7 +280,7 @@ class ControllerCore:
                 cmd = Command(int(out.assist_state), float(out.iq_request_a),
                               float(out.assist_torque_nm), derate, clock_echo)
         else:
-            derate = float(law.derate_factor(self.law_params, v.case_temp_k, np))
+            derate = float(law.derate_factor(self.law_params, f64(v.case_temp_k), scalar))
             cmd = Command(law.ASSIST_INIT, 0.0, 0.0, derate, clock_echo)
         self.last_command = cmd
         return cmd

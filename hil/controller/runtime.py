@@ -146,6 +146,12 @@ class ControllerLoop:
         self._last_sim_ms: int | None = None
         self._ranges = {name: _signal_ranges(codec, name)
                         for name in (self.command_name, self.status_name)}
+        # what the controller sends comes back on udp_multicast (its own loop-back copies):
+        # known by its ID, it is dropped before decoding (a decode is most of a frame's cost)
+        self._own_keys = frozenset(
+            (m.frame_id, bool(m.is_extended_frame))
+            for m in (codec.db.get_message_by_name(n) for n in (self.command_name,
+                                                                self.status_name)))
 
     # --- the loop -----------------------------------------------------------------------
 
@@ -221,6 +227,8 @@ class ControllerLoop:
 
     def handle_frame(self, msg: can.Message) -> bool:
         """Handle one received frame; True when the run is over (RunState STOPPED)."""
+        if (msg.arbitration_id, msg.is_extended_id) in self._own_keys:
+            return False  # our own frames (looped back): not used
         decoded = self.codec.decode(msg)
         name = decoded.message
         errors = tuple(e.name for e in decoded.errors)
@@ -238,7 +246,7 @@ class ControllerLoop:
         if name is None:
             self.summary.foreign_frames += 1
             logger.debug("ignored frame 0x%X: %s", decoded.arbitration_id, ", ".join(errors))
-        return False  # our own frames (looped back) and BENCH_Battery: not used
+        return False  # BENCH_Battery: not used
 
     def _start_clockless(self) -> None:
         """A binding without a clock frame: REALTIME and RUNNING from the first sensor frame."""
