@@ -57,6 +57,7 @@ from hil.pacers.lockstep import LockstepPacer
 from hil.pacers.realtime import RealtimePacer, ScaledPacer
 from hil.recorder import GateFeed, PeriodColumns, Recorder, RecordSink, period_record
 from hil.records import FrameRecord, Injection, PeriodRecord, RunEnd, run_periods
+from hil.sparecpu import SpareCpu
 from hil.timeline import Event, Timeline
 from hil.transmit import Prepared, Transmitter
 from hil.transport import DropSampler
@@ -154,6 +155,7 @@ class Executive:
         self.commands = CommandTracker(config.command_timeout_s, bound.icd)
         self.dropouts = DropoutPlan(config.injections)
         self.watch = ControllerWatch(dut_pid) if dut_pid is not None else None
+        self._spare_cpu = SpareCpu()  # whether LOCKSTEP may spin for an answer
         self._wait_seen_ns = 0
         self.port = FramePort(bus, codec, bound.clock_message, sim_time_s=self._frame_time_s,
                               on_tx=self.recorder.frame, on_rx=self._on_rx,
@@ -363,7 +365,7 @@ class Executive:
                 watch=self.watch,
                 # --stop-on-fail: the gates must have judged a period before the next is sent
                 defer_records=not cfg.stop_on_fail,
-                clock_ns=self.clock_ns)
+                clock_ns=self.clock_ns, spare_cpu=self._spare_cpu.probe)
         span = cast(SpanStepper, self.stepper)  # checked in __init__
         pacer_cls = ScaledPacer if cfg.time_mode == "SCALED" else RealtimePacer
         return pacer_cls(self, span, inputs, period_ticks=self._period_ticks, tick_s=cfg.tick_s,
@@ -379,6 +381,8 @@ class Executive:
         self.commands.clock_sent(None)
         if isinstance(self.pacer, LockstepPacer):
             self.counters.lockstep_timeouts = self.pacer.timeouts
+            log.info("LOCKSTEP: %d answers waited for spinning (a CPU was to spare)",
+                     self.pacer.spun)
         for _ in range(3):
             if self.clock is not None:
                 self.port.send(self.clock.message, self.clock.signals(
@@ -388,4 +392,5 @@ class Executive:
                 self.port.poll(max(0.0, (end - self.clock_ns()) / 1e9))
         if self.watch is not None:
             self.watch.close()
+        self._spare_cpu.close()
         self.sink.flush()

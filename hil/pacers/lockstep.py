@@ -30,6 +30,13 @@ controller takes in wall time never does:
 - without one (``--controller external``: a hardware ECU), the bench cannot
   see inside: a missing answer is waited for ``timeout_s`` (wall), then only
   ``degraded_wait_s`` per period until answers come back.
+
+The first ``spin_s`` of the wait for an answer spin (poll without sleeping)
+while ``spare_cpu()`` says no runnable task waits for a CPU
+(:class:`hil.sparecpu.SpareCpu`), then block: a blocked bench lets its CPU
+halt, and waking it again is what made the controller's send and the bench's
+reading of the answer slow on a virtual machine. Only when frames are read
+changes, never what is read or in what order.
 """
 
 from __future__ import annotations
@@ -54,6 +61,7 @@ STALL_LIMIT_S = 600.0  # wall time a runnable controller may go without CPU befo
 SETTLE_POLL_S = 0.0001  # after the answer, how often the pacer looks whether the controller sleeps
 SETTLE_CPU_S = 0.05  # controller CPU after an answer that shows it never sleeps between clocks
 SETTLE_CPU_EVERY = 20  # looks at whether it sleeps per look at its CPU time
+SPIN_S = 0.001  # the first part of the wait for an answer spun, while a CPU is to spare
 
 
 class LockstepPacer:
@@ -62,13 +70,17 @@ class LockstepPacer:
     def __init__(self, loop: RunLoop, stepper: PeriodStepper, inputs: PlantInputs, *,
                  period_ticks: int, tick_ms: float, timeout_s: float, degraded_wait_s: float,
                  watch: ControllerWatch | None = None, defer_records: bool = True,
-                 clock_ns: Callable[[], int] = time.perf_counter_ns) -> None:
+                 clock_ns: Callable[[], int] = time.perf_counter_ns,
+                 spare_cpu: Callable[[], bool] | None = None, spin_s: float = SPIN_S) -> None:
         self.loop, self.stepper, self.inputs = loop, stepper, inputs
         self.period_ticks, self.tick_ms = period_ticks, tick_ms
         self.timeout_s, self.degraded_wait_s = timeout_s, degraded_wait_s
         self.watch = watch
         self.defer_records = defer_records
         self.clock_ns = clock_ns
+        self.spare_cpu = spare_cpu
+        self.spin_ns = round(spin_s * 1e9) if spare_cpu is not None else 0
+        self.spun = 0  # answers waited for spinning
         self.timeouts = 0  # clocks that went unanswered (skipped, or timed out without a watch)
         self.waits_beyond_slice = 0  # answers that took longer than one look
         self.stop_reason: str | None = None
@@ -161,10 +173,19 @@ class LockstepPacer:
         port.drain()
 
     # ----------------------------------------------------------------- waiting
-    def _wait(self, wait_ns: int) -> bool:
-        """Poll until the echo arrives or ``wait_ns`` passed; True when it arrived."""
+    def _wait(self, wait_ns: int, spin: bool = False) -> bool:
+        """Poll until the echo arrives or ``wait_ns`` passed; True when it arrived.
+
+        With ``spin``, the first ``spin_ns`` poll without sleeping if a CPU is to spare.
+        """
         port, commands = self.loop.port, self.loop.commands
-        deadline = self.clock_ns() + wait_ns
+        now = self.clock_ns()
+        deadline = now + wait_ns
+        if spin and self.spin_ns and self.spare_cpu is not None and self.spare_cpu():
+            self.spun += 1
+            spin_end = min(deadline, now + self.spin_ns)
+            while not commands.echo_seen and self.clock_ns() < spin_end:
+                port.poll(0.0)
         while not commands.echo_seen:
             remaining = deadline - self.clock_ns()
             if remaining <= 0:
@@ -193,7 +214,7 @@ class LockstepPacer:
     def _await_echo_watched(self, watch: ControllerWatch) -> bool:
         loop = self.loop
         slice_ns = round((SLICE_S if self._recently_answered else DEGRADED_SLICE_S) * 1e9)
-        if self._wait(slice_ns):
+        if self._wait(slice_ns, spin=True):
             return True
         self.waits_beyond_slice += 1
         start = self.clock_ns()
@@ -264,4 +285,4 @@ class LockstepPacer:
         if not self.loop.dut_alive():
             wait_s = 0.0
         self._why = f"none within {wait_s:.3f} s"
-        return self._wait(round(wait_s * 1e9))
+        return self._wait(round(wait_s * 1e9), spin=True)

@@ -1,0 +1,59 @@
+"""Whether a CPU of this machine would sit idle right now: the kernel's count of runnable tasks.
+
+A LOCKSTEP bench waiting for the controller's answer can block (``select``) or spin
+(poll without sleeping). Blocking lets the CPU halt, and on a virtual machine waking
+a halted CPU is dear: the controller's ``sendto`` of its command cost about 90 us
+against about 15 us when the bench was spinning (measured on the 2-vCPU Firecracker
+VM, 2026-12-22), and the bench itself wakes later. Spinning is free only when no
+other task waits for a CPU, so the bench spins only then (:class:`SpareCpu`) and
+blocks otherwise: on a loaded machine (a CI running two benches, CPU hogs) it
+never takes a CPU another process wanted.
+
+``/proc/loadavg``'s fourth field is ``running/total``: ``running`` is the number of
+tasks runnable at this instant on the whole machine, the reader included. While it
+is at most the number of CPUs this process may use, every runnable task has a CPU.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+log = logging.getLogger(__name__)
+
+LOADAVG = "/proc/loadavg"
+
+
+class SpareCpu:
+    """``probe()``: True while no runnable task waits for a CPU (see the module docstring).
+
+    One ``pread`` of an open ``/proc/loadavg`` a call (about 3 us). Where the file
+    cannot be read the answer is always False: the bench then blocks, as it always did.
+    """
+
+    def __init__(self, path: str = LOADAVG, cpus: int | None = None) -> None:
+        self.cpus = cpus if cpus is not None else len(os.sched_getaffinity(0))
+        self._fd: int | None
+        try:
+            self._fd = os.open(path, os.O_RDONLY)
+            self._running()
+        except (OSError, ValueError, IndexError) as exc:
+            log.info("no spinning while waiting for the controller: %s: %s", path, exc)
+            self.close()
+
+    def _running(self) -> int:
+        assert self._fd is not None
+        return int(os.pread(self._fd, 256, 0).split()[3].split(b"/")[0])
+
+    def probe(self) -> bool:
+        if self._fd is None:
+            return False
+        try:
+            return self._running() <= self.cpus
+        except (OSError, ValueError, IndexError):
+            return False
+
+    def close(self) -> None:
+        if getattr(self, "_fd", None) is not None:
+            os.close(self._fd)  # type: ignore[arg-type]
+        self._fd = None
