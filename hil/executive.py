@@ -88,7 +88,11 @@ class ExecConfig:
     spin_ns: int = 300_000
     stop_on_fail: bool = False
     progress_interval_s: float = 0.5
-    flush_interval_ns: int = 50_000_000  # hand records to the log writer every 50 ms of wall time
+    # hand records to the log writer every 2 ms of wall time (LOCKSTEP; paced runs: bench.py):
+    # small batches keep the writer's work in slices shorter than the scheduler's, so it does
+    # not hold a CPU the controller or the bench wants (reference_cycle sealed, 2-vCPU VM,
+    # 2026-12-22: 50 ms 9.8-10.5x, 10 ms 8.2-8.6x, 5 ms 9.3-9.7x, 2 ms 12.3x twice, 1 ms 9.6-11.4x)
+    flush_interval_ns: int = 2_000_000
     hmi: HmiState = field(default_factory=HmiState)  # what the rider's HMI says at the start
     state_every: int = 1  # log every n-th period's plant record (the gates get them all)
     faults: tuple[FaultInjection, ...] = ()  # the bench's own frames disturbed (hil.inject)
