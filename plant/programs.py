@@ -124,7 +124,8 @@ def _load(path: Path) -> Any | None:
     except Exception as exc:  # any damage to the file: flatbuffers and JAX raise many kinds
         log.warning("the traced plant program %s is unusable (%s: %s): removing it and "
                     "tracing again", path, type(exc).__name__, exc)
-        path.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # a read-only folder: trace, as for a missing file
+            path.unlink(missing_ok=True)
         return None
 
 

@@ -119,3 +119,30 @@ def test_without_flatbuffers_the_run_traces_and_keeps_nothing(
     assert any("flatbuffers package is not installed" in r.getMessage()
                for r in caplog.records)
     assert not cache.exists()
+
+
+def test_a_damaged_file_that_cannot_be_removed_is_traced_around(
+        cache: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """An immutable damaged file (``chattr +i``: not even root may remove or replace it):
+    the stepper warns, traces, computes the same bits, and does not fail."""
+    import shutil
+    import subprocess
+
+    params = default_params(ROUTE)
+    good = _rows(params)
+    (path,) = cache.glob(f"*{programs.SUFFIX}")
+    path.write_bytes(path.read_bytes()[:1000])
+    chattr = shutil.which("chattr")
+    if chattr is None or subprocess.run([chattr, "+i", str(path)],
+                                        capture_output=True).returncode != 0:
+        pytest.skip("chattr +i is not available here (needs root and a file system with it)")
+    try:
+        caplog.set_level(logging.DEBUG, logger="plant.programs")
+        again = _rows(params)
+        assert path.read_bytes()[:1000] == path.read_bytes() and len(path.read_bytes()) == 1000
+    finally:
+        subprocess.run([chattr, "-i", str(path)], check=True)
+    assert np.array_equal(good, again)
+    messages = [r.getMessage() for r in caplog.records]
+    assert any("is unusable" in m for m in messages), messages
+    assert any("cannot keep the traced plant program" in m for m in messages), messages

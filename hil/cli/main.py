@@ -45,13 +45,18 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"error: {message}\n")
 
 
+def wanted_verb(argv: Sequence[str]) -> str | None:
+    """The verb ``argv`` asks for (the first word that is one), or None."""
+    return next((a for a in argv if a in VERBS), None)
+
+
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     parser = _Parser(prog="hil", description="HIL bench for e-bike motor controllers")
     parser.add_argument("--version", action="version", version=f"hil {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
     parser.add_argument("-v", "--verbose", action="store_true", help="info-level logging")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser)
-    wanted = next((a for a in argv if a in VERBS), None)
+    wanted = wanted_verb(argv)
     for name, (module_name, help_text) in VERBS.items():
         if wanted is None or name == wanted:
             module = importlib.import_module(module_name)
@@ -63,7 +68,7 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
-    if next((a for a in args_list if a in VERBS), None) == "run":
+    if wanted_verb(args_list) == "run":
         skip_mf4()  # a bench run writes no MF4: half a second less to start (hil/leancan.py)
     parser = build_parser(args_list)
     args = parser.parse_args(args_list)
