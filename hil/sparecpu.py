@@ -2,12 +2,13 @@
 
 A LOCKSTEP bench waiting for the controller's answer can block (``select``) or spin
 (poll without sleeping). Blocking lets the CPU halt, and on a virtual machine waking
-a halted CPU is dear: the controller's ``sendto`` of its command cost about 90 us
-against about 15 us when the bench was spinning (measured on the 2-vCPU Firecracker
-VM, 2026-12-22), and the bench itself wakes later. Spinning is free only when no
-other task waits for a CPU, so the bench spins only then (:class:`SpareCpu`) and
-blocks otherwise: on a loaded machine (a CI running two benches, CPU hogs) it
-never takes a CPU another process wanted.
+a halted CPU is dear: in a profile of a run in which the bench blocked, the
+controller's ``sendto`` of a frame cost 97 us a call, while the bench's own sends, to a
+controller that mostly polls for them, cost 13 us on average (the 2-vCPU Firecracker VM,
+2026-12-22), and the bench itself wakes later. Spinning is free only when no other task
+waits for a CPU, so the bench spins only then (:class:`SpareCpu`) and blocks otherwise:
+on a loaded machine (a CI running two benches, CPU hogs) it never takes a CPU another
+process wanted.
 
 ``/proc/loadavg``'s fourth field is ``running/total``: ``running`` is the number of
 tasks runnable at this instant on the whole machine, the reader included. While it
@@ -27,7 +28,7 @@ LOADAVG = "/proc/loadavg"
 class SpareCpu:
     """``probe()``: True while no runnable task waits for a CPU (see the module docstring).
 
-    One ``pread`` of an open ``/proc/loadavg`` a call (about 3 us). Where the file
+    One ``pread`` of an open ``/proc/loadavg`` a call (2.7 us measured). Where the file
     cannot be read the answer is always False: the bench then blocks, as it always did.
     """
 
