@@ -6,9 +6,10 @@ a halted CPU is dear: in a profile of a run in which the bench blocked, the
 controller's ``sendto`` of a frame cost 97 us a call, while the bench's own sends, to a
 controller that mostly polls for them, cost 13 us on average (the 2-vCPU Firecracker VM,
 2026-12-22), and the bench itself wakes later. Spinning is free only when no other task
-waits for a CPU, so the bench spins only then (:class:`SpareCpu`) and blocks otherwise:
-on a loaded machine (a CI running two benches, CPU hogs) it never takes a CPU another
-process wanted.
+waits for a CPU, so the bench spins only then (:class:`SpareCpu`) and blocks otherwise.
+The count is a snapshot, so a loaded machine still sees a few spins, each at most
+``hil.pacers.lockstep.SPIN_S``: of the 6000 periods of ``reference_cycle``, 641 were
+waited for spinning with CPU hogs on both cores, about 3400 on the quiet machine.
 
 ``/proc/loadavg``'s fourth field is ``running/total``: ``running`` is the number of
 tasks runnable at this instant on the whole machine, the reader included. While it
