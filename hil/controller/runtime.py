@@ -146,12 +146,9 @@ class ControllerLoop:
         self._last_sim_ms: int | None = None
         self._ranges = {name: _signal_ranges(codec, name)
                         for name in (self.command_name, self.status_name)}
-        # what the controller sends comes back on udp_multicast (its own loop-back copies):
-        # known by its ID, it is dropped before decoding (a decode is most of a frame's cost)
-        self._own_keys = frozenset(
-            (m.frame_id, bool(m.is_extended_frame))
-            for m in (codec.db.get_message_by_name(n) for n in (self.command_name,
-                                                                self.status_name)))
+        # its own frames come back on udp_multicast: dropped by ID, before the decode
+        self._own_keys = frozenset((codec.frame_id(n), codec.is_extended(n))
+                                   for n in (self.command_name, self.status_name))
 
     # --- the loop -----------------------------------------------------------------------
 
