@@ -159,7 +159,8 @@ class Executive:
         self.commands = CommandTracker(config.command_timeout_s, bound.icd)
         self.dropouts = DropoutPlan(config.injections)
         self.watch = ControllerWatch(dut_pid) if dut_pid is not None else None
-        self._spare_cpu = SpareCpu()  # whether LOCKSTEP may spin for an answer
+        # whether LOCKSTEP may spin for an answer (no other mode waits for one)
+        self._spare = SpareCpu() if config.time_mode == "LOCKSTEP" else None
         self._wait_seen_ns = 0
         self.port = FramePort(bus, codec, bound.clock_message, sim_time_s=self._frame_time_s,
                               on_tx=self.recorder.frame, on_rx=self._on_rx,
@@ -369,7 +370,7 @@ class Executive:
                 watch=self.watch,
                 # --stop-on-fail: the gates must have judged a period before the next is sent
                 defer_records=not cfg.stop_on_fail,
-                clock_ns=self.clock_ns, spare_cpu=self._spare_cpu.probe)
+                clock_ns=self.clock_ns, spare_cpu=self._spare.probe if self._spare else None)
         span = cast(SpanStepper, self.stepper)  # checked in __init__
         pacer_cls = ScaledPacer if cfg.time_mode == "SCALED" else RealtimePacer
         return pacer_cls(self, span, inputs, period_ticks=self._period_ticks, tick_s=cfg.tick_s,
@@ -385,8 +386,7 @@ class Executive:
         self.commands.clock_sent(None)
         if isinstance(self.pacer, LockstepPacer):
             self.counters.lockstep_timeouts = self.pacer.timeouts
-            log.info("LOCKSTEP: %d answers waited for spinning (a CPU was to spare)",
-                     self.pacer.spun)
+            log.info("LOCKSTEP: %d answers waited for spinning", self.pacer.spun)
         for _ in range(3):
             if self.clock is not None:
                 self.port.send(self.clock.message, self.clock.signals(
@@ -394,7 +394,7 @@ class Executive:
             end = self.clock_ns() + self.schedule.control_period_ms * 1_000_000
             while self.clock_ns() < end:
                 self.port.poll(max(0.0, (end - self.clock_ns()) / 1e9))
-        if self.watch is not None:
-            self.watch.close()
-        self._spare_cpu.close()
+        for probe in (self.watch, self._spare):
+            if probe is not None:
+                probe.close()
         self.sink.flush()

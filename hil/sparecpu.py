@@ -35,7 +35,7 @@ class SpareCpu:
 
     def __init__(self, path: str = LOADAVG, cpus: int | None = None) -> None:
         self.cpus = cpus if cpus is not None else len(os.sched_getaffinity(0))
-        self._fd: int | None
+        self._fd: int | None = None
         try:
             self._fd = os.open(path, os.O_RDONLY)
             self._running()
@@ -56,6 +56,6 @@ class SpareCpu:
             return False
 
     def close(self) -> None:
-        if getattr(self, "_fd", None) is not None:
-            os.close(self._fd)  # type: ignore[arg-type]
-        self._fd = None
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            os.close(fd)

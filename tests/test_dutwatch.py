@@ -15,10 +15,15 @@ def _start(code: str) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
 
 
-def _settle(watch: ControllerWatch, want_busy: bool, within_s: float = 10.0) -> bool:
+def _settle(watch: ControllerWatch, want_busy: bool, within_s: float = 10.0,
+            looks: int = 5) -> bool:
+    """``busy`` is ``want_busy`` for ``looks`` looks in a row, 20 ms apart (a starting
+    python blocks now and then, e.g. reading its modules: one idle look is not idle)."""
     end = time.monotonic() + within_s
+    streak = 0
     while time.monotonic() < end:
-        if watch.sample().busy is want_busy:
+        streak = streak + 1 if watch.sample().busy is want_busy else 0
+        if streak >= looks:
             return True
         time.sleep(0.02)
     return False

@@ -50,9 +50,9 @@ from hil.controller.core import (
     FrameCounts,
 )
 from hil.controller.faults import ControllerOptions
+from hil.controller.sender import FrameSender
 from hil.controller.wire import ControllerWire
-from hil.dbcattrs import signal_bounds
-from hil.errors import CodecError, ConfigError, ControllerError
+from hil.errors import ConfigError, ControllerError
 
 logger = logging.getLogger(__name__)
 
@@ -70,7 +70,6 @@ SLAVED_POLL_NS = 300_000  # after a sensor frame, poll this long for the clock b
 MAX_CONSECUTIVE_RECV_ERRORS = 1000
 MAX_DRAIN_FRAMES = 64  # frames handled before a due REALTIME step, at most
 MAX_TIMESTAMP_AGE_S = 0.5  # older bus receive timestamps are not trusted
-BAD_CRC_XOR = 0xFF  # what the bad-crc fault variant does to the CRC byte
 
 
 @dataclass
@@ -139,13 +138,13 @@ class ControllerLoop:
         self.realtime = False
         self.due_ns = 0
         self.silent = False
-        self.tx_frames = 0
         self._slaved_ms = 0.0
         self._recv_errors_in_a_row = 0
         self._clock_coming = False  # slaved: a sensor frame came, the period's clock not yet
         self._last_sim_ms: int | None = None
-        self._ranges = {name: _signal_ranges(codec, name)
-                        for name in (self.command_name, self.status_name)}
+        self.sender = FrameSender(bus, codec, (self.command_name, self.status_name),
+                                  self.summary, stuck_counter=options.stuck_counter,
+                                  bad_crc_every=options.bad_crc_every)
         # its own frames come back on udp_multicast: dropped by ID, before the decode
         self._own_keys = frozenset((codec.frame_id(n), codec.is_extended(n))
                                    for n in (self.command_name, self.status_name))
@@ -341,41 +340,7 @@ class ControllerLoop:
         self.summary.steps += 1
 
     def _send(self, name: str, signals: Mapping[str, float]) -> bool:
-        if self.silent:
-            return False
-        clipped = {k: _clip(v, self._ranges[name][k]) for k, v in signals.items()}
-        counter = 0 if self.options.stuck_counter else None
-        try:
-            msg = self.codec.encode(name, clipped, counter=counter)
-        except CodecError as exc:  # only a non-finite value can get here: never send it
-            self.summary.send_errors += 1
-            logger.error("cannot encode %s %s: %s", name, clipped, exc)
-            return False
-        self.tx_frames += 1
-        every = self.options.bad_crc_every
-        protection = self.codec.protection(name)
-        if every and self.tx_frames % every == 0 and protection.has_crc:
-            msg.data[protection.crc_byte] ^= BAD_CRC_XOR  # a frame without a CRC is sent as is
-            self.summary.frames_corrupted += 1
-        try:
-            self.bus.send(msg)
-        except can.CanError as exc:
-            self.summary.send_errors += 1
-            logger.warning("sending %s failed: %s", name, exc)
-            return False
-        return True
-
-
-def _signal_ranges(codec: Codec, name: str) -> dict[str, tuple[float, float]]:
-    message = codec.db.get_message_by_name(name)
-    ranges: dict[str, tuple[float, float]] = {}
-    for signal in message.signals:
-        ranges[signal.name] = signal_bounds(signal)
-    return ranges
-
-
-def _clip(value: float, bounds: tuple[float, float]) -> float:
-    return min(max(value, bounds[0]), bounds[1])
+        return not self.silent and self.sender.send(name, signals)
 
 
 def run_controller(
