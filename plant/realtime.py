@@ -110,11 +110,19 @@ def _span(params: PlantParams, ticks: int) -> Any:
 
 
 def _packed(state: PlantState, ticks: int) -> Any:
-    """``state`` as the span's ``z`` (rows zero), on the device."""
+    """``state`` as the span's ``z`` (rows zero), committed to the device.
+
+    Committed, as the span's own result is: the program ``plant.programs`` kept is
+    lowered for the placement of its arguments, so with an uncommitted first ``z`` the
+    second call (the first on a result) lowered and compiled it again (180 ms of a
+    bench run's first periods with JAX's compilation cache warm, 1.4 s without it,
+    measured; ``tests/test_plant_realtime.py`` counts the compilations).
+    """
     x = to_vector(state)
     if x.dtype != jnp.float64:
         raise TwinConfigError(f"plant state dtype {x.dtype} is not float64")
-    return jax.device_put(jnp.concatenate([x, jnp.zeros(ticks * N_OUTPUTS, jnp.float64)]))
+    return jax.device_put(jnp.concatenate([x, jnp.zeros(ticks * N_OUTPUTS, jnp.float64)]),
+                          jax.devices()[0])
 
 
 def _trip_counts(ticks: int) -> list[Any]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -143,3 +144,51 @@ def test_period_stepper_keeps_its_state_on_a_plant_error() -> None:
     again = periods.period(np.zeros(10), AMBIENT_K, 0.0, 0.0)
     assert again[0, periods.index["time_s"]] == pytest.approx(
         good[-1, periods.index["time_s"]] + 1e-3)
+
+
+@pytest.mark.parametrize("kept", [False, True], ids=["traced", "kept-program"])
+def test_steppers_compile_once_whatever_their_state_was_made_from(
+        tmp_path: Path, kept: bool) -> None:
+    """After construction no call lowers or compiles the program again: not the first call
+    on the stepper's own result, not a call after a reset, with the program traced here or
+    kept by ``plant.programs`` (as the bench runs it). (An uncommitted first state made
+    the kept program's second call lower and compile it again: 180 ms of every bench
+    run's first periods.)"""
+    import jax.monitoring
+
+    from plant import programs
+    from plant.realtime import PeriodStepper
+
+    compiles: list[str] = []
+
+    def listener(name: str, secs: float, **kwargs: object) -> None:
+        if name.startswith("/jax/core/compile/"):
+            compiles.append(name)
+
+    params = default_params(Route.from_table([0.0, 25.0, 90.0], [0.0, 0.06, -0.03]))
+    state0 = initial_state(params, speed_mps=6.0)
+    before = programs.cache_dir()
+    programs.use_cache(tmp_path if kept else None)
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        for make in (lambda: TickStepper(params, state0),
+                     lambda: PeriodStepper(params, state0, ticks=10)):
+            compiles.clear()
+            stepper = make()
+            made = len(compiles)
+            assert made > 0  # the listener hears compilations (the constructor's)
+            for _ in range(3):
+                if isinstance(stepper, TickStepper):
+                    stepper.tick(10.0, AMBIENT_K, 0.0, 7.0)
+                else:
+                    stepper.period(np.full(10, 10.0), AMBIENT_K, 0.0, 7.0)
+                    stepper.advance(np.full(10, 10.0), 4, AMBIENT_K, 0.0, 7.0)
+            stepper.reset(state0)
+            if isinstance(stepper, TickStepper):
+                stepper.tick(10.0, AMBIENT_K, 0.0, 7.0)
+            else:
+                stepper.period(np.full(10, 10.0), AMBIENT_K, 0.0, 7.0)
+            assert compiles[made:] == [], type(stepper).__name__
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+        programs.use_cache(before)
