@@ -56,6 +56,7 @@ log = logging.getLogger(__name__)
 SLICE_S = 0.010  # how often a waiting pacer looks at the controller
 DEGRADED_SLICE_S = 0.002  # ... right after a skipped clock
 IDLE_SAMPLES = 3  # consecutive idle looks that make a clock skipped
+UNANSWERED_SAMPLES = 30  # ... that end the IDLE handshake when its newest clock went unanswered
 CPU_LIMIT_S = 2.0  # controller CPU time without an answer that makes a clock skipped
 STALL_LIMIT_S = 600.0  # wall time a runnable controller may go without CPU before the run ends
 SETTLE_POLL_S = 0.0001  # after the answer, how often the pacer looks whether the controller sleeps
@@ -150,23 +151,35 @@ class LockstepPacer:
         busy the machine was. Echo counters repeat every 16 clocks, so the
         answer to the newest clock cannot be told from an older one's: with a
         controller to watch, the bench drains until the controller has stayed
-        idle for ``IDLE_SAMPLES`` looks with nothing more arriving; without
-        one, it waits ``timeout_s`` for the newest clock's echo.
+        idle for ``IDLE_SAMPLES`` looks with nothing more arriving, its own
+        newest clock delivered (on ``udp_multicast``: looped back to it) and
+        that clock's echo in (or, should it never come, ``UNANSWERED_SAMPLES``
+        idle looks); without one, it waits ``timeout_s`` for the newest clock's
+        echo.
+
+        The last two conditions are for a loaded machine: the kernel may hand a
+        datagram's delivery to its softirq thread, which waits for a CPU like
+        any task, so a controller can sleep with the newest clock not yet in
+        its socket, or with its answer sent but not yet in the bench's (seen in
+        CI once: an IDLE echo read at sim time 0).
         """
         port = self.loop.port
         if self.watch is None:
             self._wait(round(self.timeout_s * 1e9))
             port.drain()
             return
+        commands = self.loop.commands
         idle = 0
         start = self.clock_ns()
-        slice_s = SLICE_S
-        while idle < IDLE_SAMPLES and self.loop.dut_alive():
-            if port.poll(slice_s):
+        while self.loop.dut_alive():
+            if port.poll(SLICE_S):
                 idle = 0
                 port.drain()
                 continue
-            idle = 0 if self.watch.sample().busy else idle + 1
+            quiet = not self.watch.sample().busy and port.clock_delivered() is not False
+            idle = idle + 1 if quiet else 0
+            if idle >= UNANSWERED_SAMPLES or (idle >= IDLE_SAMPLES and commands.echo_seen):
+                break
             if (self.clock_ns() - start) / 1e9 > STALL_LIMIT_S:
                 raise BenchStarvedError("LOCKSTEP: the controller never settled after the "
                                         f"IDLE handshake ({STALL_LIMIT_S:.0f} s)")
