@@ -1,4 +1,5 @@
-"""One LOCKSTEP ``reference_cycle`` with the bench and the reference controller both bound."""
+"""One run (LOCKSTEP ``reference_cycle`` unless told) with the bench and the reference
+controller both bound."""
 
 from __future__ import annotations
 
@@ -13,13 +14,13 @@ CUSTOMER = Path(__file__).resolve().parent.parent / "examples" / "customer_dbc"
 
 
 def run_bound(binding: Path, out: Path, group: str, fault: str | None = None,
-              time_mode: str = "lockstep"
+              time_mode: str = "lockstep", scenario: str = "reference_cycle"
               ) -> tuple[subprocess.CompletedProcess[str], dict[str, Any]]:
     """Run it over udp_multicast on ``group`` (inside ``scripts/sealed``); (process, summary)."""
     controller = (f"{sys.executable} -m hil.controller.main --binding {binding}"
                   + (f" --fault {fault}" if fault else ""))
     proc = subprocess.run(
-        [sys.executable, "-m", "hil.cli.main", "run", "--scenario", "reference_cycle",
+        [sys.executable, "-m", "hil.cli.main", "run", "--scenario", scenario,
          "--binding", str(binding), "--controller", controller, "--interface",
          "udp_multicast", "--channel", group, "--time-mode", time_mode, "--out", str(out),
          "--quiet", "--no-report"], capture_output=True, text=True, timeout=900,
@@ -44,3 +45,12 @@ def clockless_customer(folder: Path) -> Path:
     binding = folder / "drive.binding.toml"
     binding.write_text(text)
     return binding
+
+
+def cut_reference_cycle(folder: Path, duration_s: float) -> Path:
+    """``reference_cycle`` cut to ``duration_s`` (its cutoff crossing is at 19.9 s)."""
+    text = (CUSTOMER.parent.parent / "scenarios" / "reference_cycle.toml").read_text()
+    assert "duration_s = 60.0" in text
+    path = folder / "reference_cycle_cut.toml"
+    path.write_text(text.replace("duration_s = 60.0", f"duration_s = {duration_s}"))
+    return path

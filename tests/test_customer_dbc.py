@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from bound_run import clockless_customer, run_bound
+from bound_run import clockless_customer, cut_reference_cycle, run_bound
 
 from hil.binding import load
 from hil.mcaplog.reader import read_run
@@ -98,12 +98,16 @@ def test_a_controller_without_a_clock_frame_runs_realtime_only(tmp_path: Path) -
     assert refused.returncode == 3
     assert "clock: none: its controller runs REALTIME only, not LOCKSTEP" in refused.stderr
     assert not (tmp_path / "refused").exists()
-    proc, summary = run_bound(binding, tmp_path / "rt", GROUP, time_mode="realtime")
+    # REALTIME costs its sim time in wall time: the cycle cut to 25 s still crosses the cutoff
+    scenario = cut_reference_cycle(tmp_path, 25.0)
+    proc, summary = run_bound(binding, tmp_path / "rt", GROUP, time_mode="realtime",
+                              scenario=str(scenario))
     assert proc.returncode in (0, 2), proc.stdout + proc.stderr
     assert summary["time_mode"] == "REALTIME" and summary["verdict"] in ("PASS", "INCONCLUSIVE")
     gates = summary["gates"]
     assert not [g for g, r in gates.items() if r["verdict"] == "FAIL" and g != "bench_health"]
     assert gates["cutoff_command"]["verdict"] in ("PASS", "INCONCLUSIVE")
-    assert gates["command_timing"]["figures"]["commands"] > 5000
+    assert gates["cutoff_command"]["figures"]["crossing_count"] == 1
+    assert gates["command_timing"]["figures"]["commands"] > 2000  # of 2500 periods
     log = (tmp_path / "rt" / "controller.log").read_text()
     assert "no clock frame in the binding: REALTIME" in log
