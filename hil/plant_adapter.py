@@ -51,16 +51,24 @@ CACHE_ENV = "HIL_JAX_CACHE"
 PROGRAMS_SUFFIX = "-programs"  # plant.programs' folder: $HIL_JAX_CACHE-programs
 
 
-def _enable_compilation_cache() -> None:
-    """JAX's compilation cache in ``$HIL_JAX_CACHE``, the traced programs beside it."""
-    from plant import programs
-    from plant._jax import jax
-
+def compilation_cache_dir() -> Path | None:
+    """``$HIL_JAX_CACHE`` (default ``~/.cache/ebike-hil/jax``), made; None if it cannot be."""
     cache = Path(os.environ.get(CACHE_ENV, Path.home() / ".cache" / "ebike-hil" / "jax"))
     try:
         cache.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         log.warning("no JAX compilation cache (%s): %s", cache, exc)
+        return None
+    return cache
+
+
+def _enable_compilation_cache() -> None:
+    """JAX's compilation cache in ``$HIL_JAX_CACHE``, the traced programs beside it."""
+    from plant import programs
+    from plant._jax import jax
+
+    cache = compilation_cache_dir()
+    if cache is None:
         return
     jax.config.update("jax_compilation_cache_dir", str(cache))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

@@ -44,6 +44,19 @@ def pytest_configure(config: pytest.Config) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    # the bench's compilation cache ($HIL_JAX_CACHE, hil.plant_adapter) for the tests' own
+    # programs too: the plant's tests compile the same offline runs again and again (the
+    # verification's cycle, its stand-in CLI run, the runner's and the rider's checks),
+    # 5 to 20 s each, and the two xdist workers each compile what the other already has.
+    # Measured: test_plant_{verify,rider_states,runner,step} in one process 155 s without
+    # it, 128 s starting from an empty cache. The traced-program cache (plant.programs)
+    # stays off: the plant's tests trace, as plant/README.md says.
+    from hil.plant_adapter import compilation_cache_dir
+
+    cache = compilation_cache_dir()
+    if cache is not None:
+        jax.config.update("jax_compilation_cache_dir", str(cache))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
 def _shared_fixtures(item: pytest.Item) -> list[str]:

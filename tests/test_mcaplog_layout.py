@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
@@ -81,6 +82,34 @@ def test_dumps_converts_numpy_scalars() -> None:
 
     data = layout.dumps({"a": np.float64(1.5), "b": np.float32(math.nan), "c": np.int64(3)})
     assert json.loads(data) == {"a": 1.5, "b": "NaN", "c": 3}
+
+
+def _stdlib(obj: object) -> object:
+    """What the standard library's strict encoder, with the tokens, makes of ``obj``."""
+    try:
+        text = json.dumps(obj, separators=(",", ":"), allow_nan=False)
+    except ValueError:
+        text = json.dumps(layout._tokenize(obj), separators=(",", ":"), allow_nan=False)
+    return json.loads(text)
+
+
+@pytest.mark.parametrize("obj", [
+    {"seq": 1, "t": 2.8143932386993196e-05, "big": 1.5e300, "neg": -0.0, "ok": True},
+    {"cross_up_time_s": None, "speed_kmh": 3.25, "signals": {"a": None, "b": [None, 1]}},
+    {"speed_kmh": math.nan, "cross_up_time_s": None},  # a NaN beside a None: tokens
+    {"worst": [math.inf, -math.inf], "n": 2},
+    {"message": "null and void", "x": None},  # "null" in a string: counted, not confused
+    {"wall_time_ns": 2**70},  # beyond orjson's 64 bits
+    {1: "an int key"},  # orjson refuses it, json writes "1"
+])
+def test_dumps_writes_what_the_standard_library_writes(obj: dict) -> None:
+    data = layout.dumps(obj)
+    assert json.loads(data, parse_constant=_reject) == _stdlib(obj)
+    assert layout.loads(data) == _stdlib(obj)
+
+
+def test_loads_reads_a_bare_nan_of_an_older_log() -> None:
+    assert math.isnan(layout.loads(b'{"x":NaN}')["x"])
 
 
 def test_has_tokens_finds_every_token() -> None:
