@@ -105,3 +105,12 @@ def test_a_newest_clock_that_is_never_answered_ends_the_wait_in_bounded_time() -
     end_ns = _settle(port)
     assert port.answer_read_at_ns is None
     assert end_ns == round(UNANSWERED_SAMPLES * SLICE_S * 1e9)
+
+
+def test_a_lost_loop_back_copy_ends_the_wait_in_bounded_time() -> None:
+    # the bench's own copy of its newest clock never comes back (lost at its socket): the
+    # controller answered and sleeps; the wait ends after the unanswered looks, not never
+    port = Port(answer_at_ns=0, looped_back_at_ns=10**18)
+    port.poll(0.0)
+    assert port.commands.echo_seen and not port.clock_delivered()
+    assert _settle(port) == round(UNANSWERED_SAMPLES * SLICE_S * 1e9)

@@ -153,9 +153,9 @@ class LockstepPacer:
         controller to watch, the bench drains until the controller has stayed
         idle for ``IDLE_SAMPLES`` looks with nothing more arriving, its own
         newest clock delivered (on ``udp_multicast``: looped back to it) and
-        that clock's echo in (or, should it never come, ``UNANSWERED_SAMPLES``
-        idle looks); without one, it waits ``timeout_s`` for the newest clock's
-        echo.
+        that clock's echo in, or for ``UNANSWERED_SAMPLES`` idle looks should
+        either never come (a loop-back copy lost too); without one, it waits
+        ``timeout_s`` for the newest clock's echo.
 
         The last two conditions are for a loaded machine: the kernel may hand a
         datagram's delivery to its softirq thread, which waits for a CPU like
@@ -176,9 +176,10 @@ class LockstepPacer:
                 idle = 0
                 port.drain()
                 continue
-            quiet = not self.watch.sample().busy and port.clock_delivered() is not False
-            idle = idle + 1 if quiet else 0
-            if idle >= UNANSWERED_SAMPLES or (idle >= IDLE_SAMPLES and commands.echo_seen):
+            idle = 0 if self.watch.sample().busy else idle + 1
+            settled = (idle >= IDLE_SAMPLES and commands.echo_seen
+                       and port.clock_delivered() is not False)
+            if settled or idle >= UNANSWERED_SAMPLES:
                 break
             if (self.clock_ns() - start) / 1e9 > STALL_LIMIT_S:
                 raise BenchStarvedError("LOCKSTEP: the controller never settled after the "
