@@ -9,11 +9,13 @@ time; "waiting for the controller" is the time the bench spent blocked in
 ``recv`` for the answer, i.e. the controller's half of the round trip plus the
 kernel's delivery both ways.
 
-    python benchmarks/lockstep_budget.py [--scenario reference_cycle]
+    python benchmarks/lockstep_budget.py [--scenario reference_cycle] [--detail]
 
 Prints one table (us per period and share of the wall time) and the run's
 simulated-to-wall ratio. The timers cost about 1 us per call, which shows in
-the "timers" row (measured here, not guessed).
+the "timers" row (measured here, not guessed). ``--detail`` splits "the pacer
+loop and the rest" into the bench's own methods that make it up (rows starting
+with "~"): about 25 more timers, 40 us a period more in the "timers" row.
 """
 
 from __future__ import annotations
@@ -89,10 +91,48 @@ def _plain_call_ns(n: int) -> int:
     return time.perf_counter_ns() - t
 
 
+def wrap_details(b: Budget) -> None:
+    """Timers on the methods that make up "the pacer loop and the rest".
+
+    Called after ``period_record`` is wrapped: the executive, imported here first,
+    binds it by name.
+    """
+    import hil.pacers.lockstep as lockstep
+    from hil.dutwatch import ControllerWatch
+    from hil.executive import Executive
+    from hil.frameport import FramePort
+    from hil.housekeeping import Housekeeper
+    from hil.plant_adapter import BenchStepper
+    from hil.recorder import Recorder
+    from hil.sparecpu import SpareCpu
+    from hil.transmit import Transmitter
+    from hil.transport import DropSampler
+
+    methods: list[tuple[type, tuple[str, ...]]] = [
+        (lockstep.LockstepPacer, ("_await_echo", "_await_echo_watched", "_wait",
+                                  "_await_rest_of_answer")),
+        (Executive, ("finish_period", "_emit_period", "housekeeping", "stop_on_fail",
+                     "reference", "_on_rx")),
+        (Transmitter, ("prepare", "send", "withheld")),
+        (Recorder, ("catch_up", "later", "defer", "emit", "_hand_off", "frame")),
+        (FramePort, ("poll", "drain", "clock_delivered")),
+        (ControllerWatch, ("busy",)),
+        (SpareCpu, ("probe",)),
+        (DropSampler, ("sample",)),
+        (Housekeeper, ("maybe_run",)),
+        (BenchStepper, ("period",)),
+    ]
+    for owner, attrs in methods:
+        for attr in attrs:
+            b.wrap(owner, attr, f"~ {owner.__name__}.{attr}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="reference_cycle")
+    ap.add_argument("--detail", action="store_true",
+                    help="split the pacer loop's own time by the methods it calls")
     args = ap.parse_args()
 
     from hil import netns
@@ -134,6 +174,8 @@ def main() -> int:
     b.wrap(UdpDropCounter, "read", "drop counter (/proc/net/udp)")
     b.wrap(ControllerWatch, "sample", "controller watch (/proc/PID/task)")
     b.wrap(lockstep.LockstepPacer, "run", "pacer loop and the rest")
+    if args.detail:
+        wrap_details(b)
 
     cost_ns = timer_cost_ns()
     with tempfile.TemporaryDirectory() as tmp:
