@@ -15,7 +15,8 @@ Prints one table (us per period and share of the wall time) and the run's
 simulated-to-wall ratio. The timers cost about 1 us per call, which shows in
 the "timers" row (measured here, not guessed). ``--detail`` splits "the pacer
 loop and the rest" into the bench's own methods that make it up (rows starting
-with "~"): about 25 more timers, 40 us a period more in the "timers" row.
+with "~"): 27 more timers, whose row grew from 34 to 175 us a period in the
+runs of 2026-12-25 (the split shows proportions; the run itself is slower).
 """
 
 from __future__ import annotations
