@@ -119,17 +119,32 @@ def _metadata(opts: BenchOptions, codec: Codec, binding: Binding) -> dict[str, d
     }
 
 
-def _realtime_setup(plan: rtsetup.CpuPlan | None, dut: ControllerProcess | None
-                    ) -> dict[str, str]:
-    """Pin the loop, the controller and the log writer apart; lock memory. Reports outcomes."""
+def _pin_apart(plan: rtsetup.CpuPlan | None, dut: ControllerProcess | None
+               ) -> dict[str, str]:
+    """Pin the loop (this thread) and the controller the bench started to separate CPUs
+    (the log writer is started on the controller's, :class:`rtsetup.CpuPlan`); every mode.
+
+    In LOCKSTEP the two hand each period back and forth; left to the scheduler, they
+    were often woken on the same CPU, one waiting behind the other (measured
+    2026-12-25 on the 2-vCPU EPYC VM, ``reference_cycle``, interleaved runs: 8.8x
+    median unpinned, 10.3x pinned, pinned faster in 8 of 9 pairs; both on one CPU
+    about 4.5x). Reports outcomes.
+    """
     granted: dict[str, str] = {}
     if plan is None:
         granted["loop_affinity"] = "not attempted: a single CPU"
-    else:
-        granted["loop_affinity"] = rtsetup.pin(0, plan.loop_cpus)
-        plan.granted = granted
-        if dut is not None:
-            granted["controller_affinity"] = rtsetup.pin(dut.pid, plan.other_cpus)
+        return granted
+    granted["loop_affinity"] = rtsetup.pin(0, plan.loop_cpus)
+    plan.granted = granted
+    if dut is not None:
+        granted["controller_affinity"] = rtsetup.pin(dut.pid, plan.other_cpus)
+    return granted
+
+
+def _realtime_setup(plan: rtsetup.CpuPlan | None, dut: ControllerProcess | None
+                    ) -> dict[str, str]:
+    """Pin the loop, the controller and the log writer apart; lock memory. Reports outcomes."""
+    granted = _pin_apart(plan, dut)
     granted["mlockall"] = rtsetup.lock_memory()
     granted["sched_fifo"] = "not requested (RT throttling stalls a spinning loop)"
     return granted
@@ -174,7 +189,7 @@ def run_bench(opts: BenchOptions) -> BenchResult:
     gates = GateSet(info)
 
     paced = opts.time_mode in ("REALTIME", "SCALED")
-    cpu_plan = rtsetup.plan_cpus() if paced else None
+    cpu_plan = rtsetup.plan_cpus()
     mcap_path = opts.out_dir / f"{sc.name}.mcap" if opts.log_enabled else None
     sink: LogSink
     if mcap_path is not None:
@@ -216,11 +231,10 @@ def run_bench(opts: BenchOptions) -> BenchResult:
         log.info("compiling the plant step")
         stepper, initial_row = build_stepper(sc, opts.time_mode)
         spin_ns = ExecConfig.spin_ns
-        if paced:
-            granted = _realtime_setup(cpu_plan, dut)
-            for what, outcome in granted.items():
-                log.info("real-time set-up: %s %s", what, outcome)
-                sink.write_log(0.0, logging.INFO, "hil.rtsetup", f"{what}: {outcome}")
+        granted = _realtime_setup(cpu_plan, dut) if paced else _pin_apart(cpu_plan, dut)
+        for what, outcome in granted.items():
+            log.info("OS set-up: %s %s", what, outcome)
+            sink.write_log(0.0, logging.INFO, "hil.rtsetup", f"{what}: {outcome}")
         cfg = ExecConfig(
             time_mode=opts.time_mode, time_scale=opts.time_scale, duration_s=sc.duration_s,
             ambient_temp_k=sc.ambient_temp_k, wind_mps=sc.wind_mps,
@@ -256,6 +270,9 @@ def run_bench(opts: BenchOptions) -> BenchResult:
             drop_counter.close()
         if paced:
             rtsetup.unlock_memory()
+        if cpu_plan is not None and cpu_plan.pinned:
+            # a run inside a longer-lived process (a test, a benchmark) leaves it as it was
+            rtsetup.pin(0, cpu_plan.loop_cpus | cpu_plan.other_cpus)
         for sig, handler in previous_handlers.items():
             signal.signal(sig, handler)
         if dut is not None:

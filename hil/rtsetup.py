@@ -1,12 +1,15 @@
-"""What the OS grants the tick loop in REALTIME and SCALED runs, and only that.
+"""What the OS grants the bench's loop, and only that.
 
-- CPU affinity: on a machine with two or more CPUs the tick loop's thread is
-  pinned to the last CPU it may use, and the controller process and the log
-  writer process to the others, so that neither preempts a tick. The loop
-  then spins to each deadline instead of sleeping (waking from a sleep is
-  where most lateness comes from).
-- mlockall(MCL_CURRENT): the pages resident once the plant is compiled stay
-  in RAM (no page fault inside a tick). Refused without CAP_IPC_LOCK: reported.
+- CPU affinity (every time mode): on a machine with two or more CPUs the loop's
+  thread is pinned to the last CPU it may use, and the controller process the
+  bench started and the log writer process to the others, so that neither
+  preempts a tick and, in LOCKSTEP, bench and controller are never queued on one
+  CPU while the other idles (``hil.bench._pin_apart``). In REALTIME and SCALED
+  the loop then spins to each deadline instead of sleeping (waking from a sleep
+  is where most lateness comes from). The loop's thread gets its CPUs back when
+  the run ends.
+- mlockall(MCL_CURRENT), REALTIME and SCALED: the pages resident once the plant is
+  compiled stay in RAM (no page fault inside a tick). Refused without CAP_IPC_LOCK: reported.
 - SCHED_FIFO is deliberately not requested: with a loop that spins, the
   kernel's RT throttling (95 % of each second by default) stalls the task for
   about 50 ms every second, far worse than the normal scheduler.

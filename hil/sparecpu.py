@@ -13,7 +13,11 @@ waited for spinning with CPU hogs on both cores, about 3400 on the quiet machine
 
 ``/proc/loadavg``'s fourth field is ``running/total``: ``running`` is the number of
 tasks runnable at this instant on the whole machine, the reader included. While it
-is at most the number of CPUs this process may use, every runnable task has a CPU.
+is at most the number of CPUs this process may use, every runnable task has a CPU. The
+executive makes its probe after the bench pinned its loop to one CPU (``hil.rtsetup``), so
+on a machine of several CPUs the count is then 1 and the bench spins only while it is the
+only runnable task (measured 2026-12-25, pinned, with that count or the machine's two: no
+difference in LOCKSTEP's speed that showed through the noise).
 """
 
 from __future__ import annotations
