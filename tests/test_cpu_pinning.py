@@ -15,13 +15,13 @@ import threading
 from pathlib import Path
 
 import pytest
+from bound_run import cut_reference_cycle
 
 from hil import rtsetup
 from hil.bench import _pin_apart
 from hil.cli.main import main
 from hil.dut import ControllerProcess
 from hil.mcaplog.reader import read_run
-from hil.resources import scenario_dir
 
 GROUP = "239.74.163.17"
 
@@ -67,10 +67,7 @@ def test_a_single_cpu_is_reported_not_pinned() -> None:
 def test_a_lockstep_run_pins_apart_says_so_and_gives_the_cpus_back(tmp_path: Path) -> None:
     plan = _plan()
     before = os.sched_getaffinity(0)
-    text = (scenario_dir() / "reference_cycle.toml").read_text()
-    assert "duration_s = 60.0" in text
-    scenario = tmp_path / "short.toml"
-    scenario.write_text(text.replace("duration_s = 60.0", "duration_s = 2.0"))
+    scenario = cut_reference_cycle(tmp_path, 2.0)
     out = tmp_path / "run"
     main(["run", "--scenario", str(scenario), "--controller", "hil-controller",
           "--interface", "udp_multicast", "--channel", GROUP, "--time-mode", "lockstep",
