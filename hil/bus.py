@@ -18,6 +18,13 @@ how to fix it:
   because python-can joins its group on the default interface and the frames
   would leave the machine; and IPv6 groups (they do not work over loopback).
 
+A ``udp_multicast`` bus receives its own group only (``IP_MULTICAST_ALL`` off on its
+socket): Linux's default hands a socket bound to the group's port the datagrams of
+every group joined by anyone in the namespace, so two buses on different groups in one
+namespace heard each other (measured: two LOCKSTEP runs side by side on 239.74.163.21
+and .22, three tries: one or both FAILed ``command_timing`` each time, ``e2e_integrity``
+too in two, each controller answering the other bench's clocks; with it off both PASS).
+
 :func:`bus_env` gives a child process (a controller started by the bench) the
 environment under which a plain ``can.Bus()`` joins the same bus.
 """
@@ -31,6 +38,7 @@ import importlib
 import ipaddress
 import json
 import logging
+import os
 import socket
 import struct
 from collections.abc import Mapping, Sequence
@@ -237,8 +245,24 @@ def open_bus(interface: str | None = None, channel: str | None = None,
     except (can.CanError, OSError, ValueError, TypeError, ImportError, NotImplementedError,
             RuntimeError) as exc:
         raise BusSetupError(f"cannot open {where}: {exc}") from exc
+    if name == "udp_multicast":
+        _own_group_only(bus, where)
     log.info("opened CAN bus %s (%s)", where, bus.channel_info)
     return bus
+
+
+IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)  # <linux/in.h>; not in Python 3.11
+
+
+def _own_group_only(bus: can.BusABC, where: str) -> None:
+    """Turn ``IP_MULTICAST_ALL`` off on ``bus``'s socket: its own group's datagrams only."""
+    try:
+        with socket.socket(fileno=os.dup(bus.fileno())) as sock:
+            sock.setsockopt(socket.IPPROTO_IP, IP_MULTICAST_ALL, 0)
+    except OSError as exc:
+        bus.shutdown()
+        raise BusSetupError(f"cannot open {where}: the socket would hear every multicast "
+                            f"group of the namespace (IP_MULTICAST_ALL: {exc})") from exc
 
 
 def bus_env(interface: str | None, channel: str | None,

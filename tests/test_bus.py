@@ -230,6 +230,27 @@ def test_udp_multicast_in_sealed_namespace_between_two_buses() -> None:
 
 
 @pytest.mark.sealed
+def test_a_udp_multicast_bus_hears_its_own_group_only() -> None:
+    """Two groups in one namespace (the same port): python-can's own socket hears both,
+    the bench's (``open_bus``) only its own."""
+    group_a, group_b = "239.74.163.44", "239.74.163.45"
+    with open_bus("udp_multicast", group_a) as a, \
+            open_bus("udp_multicast", group_a) as a_peer, \
+            open_bus("udp_multicast", group_b) as b, \
+            can.Bus(interface="udp_multicast", channel=group_b) as b_plain:
+        a.send(can.Message(arbitration_id=0x2F0, is_extended_id=False, data=b"a"))
+        b.send(can.Message(arbitration_id=0x2F1, is_extended_id=False, data=b"b"))
+        heard = {}
+        for name, bus in (("a_peer", a_peer), ("b", b), ("b_plain", b_plain)):
+            ids = []
+            while (msg := bus.recv(timeout=0.3)) is not None:
+                ids.append(msg.arbitration_id)
+            heard[name] = sorted(ids)
+    # b hears its own frame looped back, never group a's
+    assert heard == {"a_peer": [0x2F0], "b": [0x2F1], "b_plain": [0x2F0, 0x2F1]}
+
+
+@pytest.mark.sealed
 def test_udp_multicast_default_channel_is_the_ipv4_group() -> None:
     with open_bus("udp_multicast") as default, \
             open_bus("udp_multicast", netns.SEALED_GROUP_IPV4) as explicit:
