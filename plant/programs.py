@@ -36,7 +36,7 @@ import dataclasses
 import hashlib
 import logging
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -144,14 +144,18 @@ def _store(path: Path, exported: Any) -> None:
 
 
 def cached_jit(name: str, fn: Callable[..., Any], params: Any,
-               example_args: Sequence[Any]) -> Callable[..., Any]:
+               example_args: Sequence[Any],
+               compiler_options: Mapping[str, str] | None = None) -> Callable[..., Any]:
     """``jax.jit(fn)``, its tracing kept on disk when :func:`use_cache` set a folder.
 
     ``fn`` must depend on nothing but ``params`` (baked in as constants) and its
     arguments, which every call passes with the shapes and dtypes of ``example_args``
-    (arrays or ``jax.ShapeDtypeStruct``).
+    (arrays or ``jax.ShapeDtypeStruct``). ``compiler_options`` (XLA debug options by
+    name) apply when the program is compiled, from the trace or from the kept file
+    alike: they are not part of the trace, so not of its key.
     """
-    jitted = jax.jit(fn)
+    options = dict(compiler_options) if compiler_options else None
+    jitted = jax.jit(fn, compiler_options=options)
     if _cache_dir is None:
         return jitted
     try:  # jax.export's (de)serialization needs it; JAX itself does not
@@ -173,4 +177,4 @@ def cached_jit(name: str, fn: Callable[..., Any], params: Any,
         exported = export.export(jitted)(*example_args)
         _store(path, exported)
         log.debug("traced the plant program %s and kept it in %s", name, path)
-    return jax.jit(exported.call)
+    return jax.jit(exported.call, compiler_options=options)

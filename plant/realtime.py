@@ -75,6 +75,16 @@ N_OUTPUTS = len(OUTPUT_FIELDS)
 N_INPUTS = len(TickInputs._fields)
 
 
+# XLA's loop-invariant code motion lifts what the tick computes from its inputs alone (the
+# clipped and checked ``u[j]`` values) out of the loop as ~20 small kernels of their own,
+# independent of each other; XLA:CPU's thunk executor then runs that graph of kernels on its
+# intra-op thread pool, so every call woke the pool's threads, waited for them, and left
+# them spinning (``perf``: the ``tf_XLAEigen`` threads 30 % of a tick loop's samples, in
+# ``GlobalSteal``). Without the pass the call is a chain of 5 kernels, the loop one of them,
+# run on the calling thread. The offline runner keeps the pass: one call, many ticks.
+SPAN_COMPILER_OPTIONS = {"xla_disable_hlo_passes": "while-loop-invariant-code-motion"}
+
+
 def _span(params: PlantParams, ticks: int) -> Any:
     """The compiled program both steppers call: up to ``ticks`` ticks, tick ``j`` under ``u[j]``.
 
@@ -106,7 +116,7 @@ def _span(params: PlantParams, ticks: int) -> Any:
     args = (jax.ShapeDtypeStruct((N_STATE + ticks * N_OUTPUTS,), jnp.float64),
             jax.ShapeDtypeStruct((ticks, N_INPUTS), jnp.float64),
             jax.ShapeDtypeStruct((), jnp.int32))
-    return cached_jit(f"span{ticks}", span, params, args)
+    return cached_jit(f"span{ticks}", span, params, args, SPAN_COMPILER_OPTIONS)
 
 
 def _packed(state: PlantState, ticks: int) -> Any:

@@ -295,8 +295,9 @@ def soak_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Run]:
 
     Two independent bench + controller pairs, run at the same time to use both cores.
     Each pair has a UDP port of its own: python-can binds every udp_multicast socket to
-    the wildcard address, so sockets on one port hear every group joined on it (a
-    different group alone does not separate two runs in one namespace).
+    the wildcard address, so a socket on one port hears every group joined on it unless
+    ``IP_MULTICAST_ALL`` is off on it, as ``hil.bus.open_bus`` has it for the bench and
+    the reference controller (a group each now separates them; the ports stay).
     """
     runs: dict[str, tuple[Path, subprocess.Popen[str]]] = {}
     for i, fault in enumerate((None, "no-derate")):

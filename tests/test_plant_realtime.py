@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -192,3 +193,48 @@ def test_steppers_compile_once_whatever_their_state_was_made_from(
     finally:
         jax.monitoring.unregister_event_duration_listener(listener)
         programs.use_cache(before)
+
+
+def _entry_computation(stepper: TickStepper) -> str:
+    """The optimized HLO of the stepper's program, its entry computation only."""
+    text: str = stepper._fn.lower(stepper._z, stepper._u, stepper._one).compile().as_text()
+    return text[text.index("\nENTRY"):]
+
+
+def test_a_call_is_one_chain_of_kernels_with_the_inputs_read_inside_the_loop(
+        stepper: TickStepper) -> None:
+    """XLA's loop-invariant code motion is off for the span (plant.realtime): nothing is
+    computed from the inputs ``u`` outside the loop, so the call has no kernels that could
+    run side by side on the intra-op thread pool."""
+    entry = _entry_computation(stepper)
+    kernels = [line for line in entry.splitlines() if " fusion(" in line]
+    reading_u = [line for line in kernels if "fusion(%u" in line]
+    assert reading_u == [], reading_u[:3]
+    assert len(kernels) <= 4, kernels
+
+
+def _pool_cpu_ticks() -> int:
+    """CPU time (clock ticks) of this process's XLA intra-op pool threads (``tf_XLAEigen``)."""
+    total, found = 0, 0
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/stat") as f:
+                stat = f.read()
+        except OSError:
+            continue
+        if stat[stat.index("(") + 1:stat.rindex(")")] != "tf_XLAEigen":
+            continue
+        found += 1
+        fields = stat[stat.rindex(")") + 2:].split()
+        total += int(fields[11]) + int(fields[12])  # utime, stime
+    assert found, "no tf_XLAEigen threads: JAX's CPU client names its pool otherwise now"
+    return total
+
+
+def test_ticks_leave_the_intra_op_pool_asleep(stepper: TickStepper) -> None:
+    """Measured before the span kept its invariants in the loop: the pool's threads took
+    about 30 % of a tick loop's CPU samples, spinning for work each call handed them."""
+    before = _pool_cpu_ticks()
+    for _ in range(5000):
+        stepper.tick(20.0, AMBIENT_K, 0.0, 5.0)
+    assert _pool_cpu_ticks() - before <= 1  # one clock tick (10 ms) of slack
