@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil.dutwatch import _stat_fields
 from plant.audit import audit_table
 from plant.errors import TwinConfigError, TwinStepError
 from plant.params import default_params
@@ -225,7 +226,7 @@ def _pool_cpu_ticks() -> int:
         if stat[stat.index("(") + 1:stat.rindex(")")] != "tf_XLAEigen":
             continue
         found += 1
-        fields = stat[stat.rindex(")") + 2:].split()
+        fields = _stat_fields(stat)
         total += int(fields[11]) + int(fields[12])  # utime, stime
     assert found, "no tf_XLAEigen threads: JAX's CPU client names its pool otherwise now"
     return total
